@@ -1,0 +1,48 @@
+# Every target depends on `setup`, so a fresh clone needs only `make demo` or `make test`.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+# Paper-scale defaults; override e.g. `make train ARGS="--preset smoke"`.
+ARGS   ?=
+RUN    ?= latest
+
+export PYTHONUNBUFFERED := 1
+
+.PHONY: setup test test-slow lint bench demo train eval ablate figures reproduce clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q -m "not slow" tests
+
+test-slow: setup
+	$(PY) -m pytest -q tests
+
+lint: setup
+	$(VENV)/bin/ruff check wce_mjx tests experiments
+
+bench: setup
+	$(PY) -m wce_mjx.bench $(ARGS)
+
+demo: setup
+	$(PY) -m wce_mjx.demo $(ARGS)
+
+train: setup
+	$(PY) -m wce_mjx.train $(ARGS)
+
+eval: setup
+	$(PY) -m wce_mjx.evaluate --run $(RUN) $(ARGS)
+	$(PY) -m wce_mjx.figures --run $(RUN)
+
+ablate: setup
+	$(PY) -m wce_mjx.ablate --run $(RUN) $(ARGS)
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""Benchmarks (`make bench`): never tests. Each module measures one thing and returns rows."""

@@ -1,0 +1,98 @@
+"""Where benchmark rows go: JSON under experiments/results/bench/ and a table in BENCHMARKS.md.
+
+A row is a flat dict. `record` adds the provenance every row needs (card, date, commit) and
+writes `<out>/<name>.json`; `render_markdown` rebuilds the generated part of BENCHMARKS.md
+from every JSON file, so the numbers in the markdown always come from a saved measurement.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import jax
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_OUT = ROOT / "experiments" / "results" / "bench"
+BEGIN = "<!-- BEGIN GENERATED (python -m wce_mjx.bench --markdown) -->"
+END = "<!-- END GENERATED -->"
+
+
+def commit() -> str:
+    """The repo's commit: $WCE_COMMIT (set by device runs, which carry no .git) or git."""
+    if os.environ.get("WCE_COMMIT"):
+        return os.environ["WCE_COMMIT"]
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def card() -> str:
+    """The accelerator JAX runs on (e.g. 'NVIDIA H100 80GB HBM3'), or the CPU and its cores."""
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"CPU {platform.processor() or platform.machine()} x{os.cpu_count()} cores"
+    return f"{d.device_kind} x{jax.device_count()}"
+
+
+def provenance() -> dict[str, Any]:
+    return {
+        "card": card(),
+        "date": datetime.date.today().isoformat(),
+        "commit": commit(),
+        "jax": jax.__version__,
+        "host_cpus": os.cpu_count(),
+    }
+
+
+def record(name: str, rows: list[dict[str, Any]], out: Path = DEFAULT_OUT) -> Path:
+    """Write rows (with provenance) to `<out>/<name>.json`; return the path."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.json"
+    payload = {"name": name, **provenance(), "rows": rows}
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(payload, indent=2))
+    tmp.replace(path)
+    return path
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:,.4g}" if abs(v) < 1e4 else f"{v:,.0f}"
+    return str(v)
+
+
+def render_markdown(bench_dir: Path = DEFAULT_OUT, md: Path = ROOT / "BENCHMARKS.md") -> None:
+    """Rebuild the generated section of BENCHMARKS.md from every JSON file in bench_dir."""
+    parts = [BEGIN]
+    for path in sorted(bench_dir.glob("*.json")):
+        data = json.loads(path.read_text())
+        rows = data["rows"]
+        parts.append(f"\n### {data['name']}\n")
+        parts.append(f"card: {data['card']} | date: {data['date']} | commit: {data['commit']} "
+                     f"| jax {data['jax']} | file: `{path.relative_to(ROOT)}`\n")
+        if rows:
+            cols = list(dict.fromkeys(k for r in rows for k in r))
+            parts.append("| " + " | ".join(cols) + " |")
+            parts.append("|" + "---|" * len(cols))
+            for r in rows:
+                parts.append("| " + " | ".join(_fmt(r.get(c, "")) for c in cols) + " |")
+    parts.append(END)
+    text = md.read_text() if md.exists() else "# Benchmarks\n\n"
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        text = head + "\n".join(parts) + tail
+    else:
+        text = text.rstrip() + "\n\n" + "\n".join(parts) + "\n"
+    md.write_text(text)

@@ -1,0 +1,163 @@
+"""Actor and critic networks of the paper, as flax modules with plain-pytree parameters.
+
+Paper (section IV-A): 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3), flatten,
+FC 300, FC 200, then 3 outputs (actor) or 1 (critic); the critic's action joins the
+flattened conv output. Each network has its own trunk (the paper does not share them).
+
+The critic is split into `features(s)` (the conv trunk, run once per state) and
+`q_from_features(h, a)` (the head), so a search over actions evaluates the trunk once per
+state and only the head per sampled action (`wce_mjx.search`).
+
+Critic output kinds:
+- "probability" (grasping): the head returns a logit; Q = sigmoid(logit) is the predicted
+  success probability in [0, 1], trained with binary cross-entropy against the TD target
+  (the reward, in one-step episodes). BCE is the proper loss for a Bernoulli outcome and its
+  gradient does not vanish when the sigmoid saturates, unlike squared error on sigmoid(logit).
+- "value" (generic returns, e.g. Pendulum): Q = the head's output, trained with squared error.
+
+Parameters: `{"trunk": ..., "head": ...}` dicts of arrays, so `jax.vmap` over a leading seed
+axis works on them directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import chex
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from wce_mjx.config import NetworkConfig
+
+Params = Any  # a pytree of arrays
+
+
+class ConvTrunk(nn.Module):
+    """uint8/float [..., S, S, C] image -> float32 [..., F] flattened conv features.
+
+    Pixels are scaled to [0, 1]. SAME padding, ReLU after every conv.
+    """
+
+    channels: Sequence[int]
+    kernels: Sequence[int]
+    stride: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = obs.astype(self.dtype) / jnp.asarray(255.0, self.dtype)
+        for c, k in zip(self.channels, self.kernels, strict=True):
+            x = nn.Conv(c, (k, k), strides=(self.stride, self.stride), padding="SAME",
+                        dtype=self.dtype, param_dtype=jnp.float32)(x)
+            x = nn.relu(x)
+        return x.reshape(x.shape[:-3] + (-1,)).astype(jnp.float32)
+
+
+class FlatTrunk(nn.Module):
+    """float [..., D] vector observation -> float32 [..., D] (no learned trunk)."""
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return obs.astype(jnp.float32)
+
+
+class MLPHead(nn.Module):
+    """[..., F] (+ optional action [..., A]) -> [..., out]: FC hidden... with ReLU, then linear."""
+
+    hidden: Sequence[int]
+    out: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, h: jax.Array, a: jax.Array | None = None) -> jax.Array:
+        x = h if a is None else jnp.concatenate([h, a.astype(h.dtype)], axis=-1)
+        x = x.astype(self.dtype)
+        for n in self.hidden:
+            x = nn.relu(nn.Dense(n, dtype=self.dtype, param_dtype=jnp.float32)(x))
+        return nn.Dense(self.out, dtype=self.dtype, param_dtype=jnp.float32)(x).astype(
+            jnp.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class Networks:
+    """The actor and critic as pure functions of (params, inputs).
+
+    actor(params, obs[..., *obs_shape]) -> action float32[..., action_dim] in [-1, 1]
+    features(params, obs) -> h float32[..., F]           (critic trunk)
+    q_logit_from_features(params, h, a) -> float32[...]  (critic head, before the output map)
+    q_from_features(params, h, a) -> float32[...]        (probability or value)
+    critic(params, obs, a) -> float32[...]
+    """
+
+    config: NetworkConfig
+    obs_shape: tuple[int, ...]
+    action_dim: int
+    critic_output: str  # "probability" | "value"
+    trunk: nn.Module
+    actor_head: nn.Module
+    critic_head: nn.Module
+
+    def init(self, key: chex.PRNGKey) -> tuple[Params, Params]:
+        """Fresh (actor_params, critic_params) for one agent."""
+        ka, kb, kc, kd = jax.random.split(key, 4)
+        obs = jnp.zeros((1, *self.obs_shape), jnp.uint8 if len(self.obs_shape) == 3
+                        else jnp.float32)
+        actor_trunk = self.trunk.init(ka, obs)
+        h_actor = self.trunk.apply(actor_trunk, obs)
+        actor = {"trunk": actor_trunk, "head": self.actor_head.init(kb, h_actor)}
+        critic_trunk = self.trunk.init(kc, obs)
+        h = self.trunk.apply(critic_trunk, obs)
+        a = jnp.zeros((1, self.action_dim), jnp.float32)
+        critic = {"trunk": critic_trunk, "head": self.critic_head.init(kd, h, a)}
+        return actor, critic
+
+    def actor(self, params: Params, obs: jax.Array) -> jax.Array:
+        h = self.trunk.apply(params["trunk"], obs)
+        return jnp.tanh(self.actor_head.apply(params["head"], h))
+
+    def features(self, params: Params, obs: jax.Array) -> jax.Array:
+        return self.trunk.apply(params["trunk"], obs)
+
+    def q_logit_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
+        chex.assert_equal(h.shape[:-1], a.shape[:-1])
+        return self.critic_head.apply(params["head"], h, a)[..., 0]
+
+    def output(self, logit: jax.Array) -> jax.Array:
+        """Map the head's raw output to Q (sigmoid for probabilities, identity for values)."""
+        return jax.nn.sigmoid(logit) if self.critic_output == "probability" else logit
+
+    def q_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
+        return self.output(self.q_logit_from_features(params, h, a))
+
+    def critic(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
+        return self.q_from_features(params, self.features(params, obs), a)
+
+
+def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: int,
+                  critic_output: str = "probability") -> Networks:
+    """Build the paper's networks for images [S, S, C] (conv trunk) or vectors [D] (no trunk)."""
+    config.validate()
+    if critic_output not in ("probability", "value"):
+        raise ValueError(f"critic_output must be 'probability' or 'value', got {critic_output!r}")
+    if action_dim < 1:
+        raise ValueError(f"action_dim must be >= 1, got {action_dim}")
+    obs_shape = tuple(int(s) for s in obs_shape)
+    dtype = jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32
+    if len(obs_shape) == 3:
+        trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride, dtype)
+    elif len(obs_shape) == 1:
+        trunk = FlatTrunk()
+    else:
+        raise ValueError(f"obs_shape must be [S, S, C] or [D], got {obs_shape}")
+    return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
+                    critic_output=critic_output, trunk=trunk,
+                    actor_head=MLPHead(config.hidden, action_dim, dtype),
+                    critic_head=MLPHead(config.hidden, 1, dtype))
+
+
+def param_count(params: Params) -> int:
+    """Number of scalars in a parameter pytree."""
+    return sum(int(x.size) for x in jax.tree_util.tree_leaves(params))
