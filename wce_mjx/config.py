@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 
 
 class ConfigError(ValueError):
@@ -51,6 +52,9 @@ class EnvConfig:
     grip_force: float = 15.0  # N, force limit of each finger actuator
     solver_iterations: int = 4  # Newton iterations (2 gave NaNs in the prototype)
     ls_iterations: int = 6
+    # MJX only: the solver gets at most this many contacts per world (the deepest ones; the
+    # scene has 72 candidates, at most ~44 touch at once); -1 keeps all. Native MuJoCo ignores it.
+    max_contact_points: int = -1
     camera: CameraConfig = CameraConfig()
 
     def validate(self, prefix: str = "env") -> None:
@@ -66,6 +70,9 @@ class EnvConfig:
         _check(self.grip_force > 0, f"{prefix}.grip_force", f"must be > 0, got {self.grip_force}")
         _check(self.solver_iterations >= 1, f"{prefix}.solver_iterations", "must be >= 1")
         _check(self.ls_iterations >= 1, f"{prefix}.ls_iterations", "must be >= 1")
+        _check(self.max_contact_points == -1 or self.max_contact_points >= 1,
+               f"{prefix}.max_contact_points",
+               f"must be -1 (all) or >= 1, got {self.max_contact_points}")
         self.camera.validate(f"{prefix}.camera")
 
 
@@ -105,6 +112,13 @@ class SearchConfig:
     var_floor: float = 1e-6  # sigma^2 is floored at this after every update
 
     def validate(self, prefix: str = "search") -> None:
+        for name in ("iterations", "population", "elites"):
+            v = getattr(self, name)
+            _check(isinstance(v, numbers.Integral) and not isinstance(v, bool), f"{prefix}.{name}",
+                   f"must be an int, got {v!r}")
+        for name in ("actor_init", "weighted", "record_best"):
+            v = getattr(self, name)
+            _check(isinstance(v, bool), f"{prefix}.{name}", f"must be a bool, got {v!r}")
         _check(self.iterations >= 1, f"{prefix}.iterations", f"must be >= 1, got {self.iterations}")
         _check(self.population >= 1, f"{prefix}.population", f"must be >= 1, got {self.population}")
         _check(1 <= self.elites <= self.population + 1, f"{prefix}.elites",
@@ -113,4 +127,110 @@ class SearchConfig:
                f"must be > 0, got {self.init_var}")
         _check(self.temperature > 0, f"{prefix}.temperature",
                f"must be > 0, got {self.temperature}")
-        _check(self.var_floor >= 0, f"{prefix}.var_floor", f"must be >= 0, got {self.var_floor}")
+        _check(self.var_floor >= 0 and math.isfinite(self.var_floor), f"{prefix}.var_floor",
+               f"must be finite and >= 0, got {self.var_floor}")
+
+
+@dataclasses.dataclass(frozen=True)
+class DDPGConfig:
+    """DDPG with prioritized replay and the paper's exploration schedule (section IV-A)."""
+
+    iterations: int = 50_000  # updates; one new transition per iteration on average
+    batch_size: int = 256
+    buffer_size: int = 1024
+    prefill: int = 512  # uniform-random transitions in the buffer before training starts
+    num_envs: int = 32  # worlds collecting in parallel, every num_envs iterations (1 = paper)
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    l2: float = 1e-4  # L2 regularisation coefficient (added to the gradient, as Adam + L2)
+    gamma: float = 0.99  # discount; unused by one-step tasks (grasping: target = reward)
+    tau: float = 0.005  # soft target-network update rate
+    per_alpha: float = 0.7
+    per_beta_start: float = 0.4
+    per_beta_iters: int = 20_000  # beta rises linearly to 1.0 over these iterations
+    per_eps: float = 1e-3  # priority = |TD error| + per_eps
+    eps_start: float = 1.0  # probability of exploring
+    eps_end: float = 0.05
+    eps_iters: int = 20_000
+    sigma_start: float = 0.5  # std of the Gaussian around the actor's action (action units)
+    sigma_end: float = 0.015
+    sigma_iters: int = 20_000
+
+    def validate(self, prefix: str = "ddpg") -> None:
+        for name in ("iterations", "batch_size", "buffer_size", "prefill", "num_envs",
+                     "per_beta_iters", "eps_iters", "sigma_iters"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v > 0, f"{prefix}.{name}",
+                   f"must be a positive integer, got {v!r}")
+        for name in ("actor_lr", "critic_lr", "tau", "per_eps", "sigma_start", "sigma_end"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), f"{prefix}.{name}", f"must be > 0, got {v}")
+        _check(self.l2 >= 0, f"{prefix}.l2", f"must be >= 0, got {self.l2}")
+        _check(0 <= self.gamma <= 1, f"{prefix}.gamma", f"must be in [0, 1], got {self.gamma}")
+        _check(self.tau <= 1, f"{prefix}.tau", f"must be in (0, 1], got {self.tau}")
+        _check(self.per_alpha >= 0, f"{prefix}.per_alpha", f"must be >= 0, got {self.per_alpha}")
+        _check(0 <= self.per_beta_start <= 1, f"{prefix}.per_beta_start",
+               f"must be in [0, 1], got {self.per_beta_start}")
+        for name in ("eps_start", "eps_end"):
+            v = getattr(self, name)
+            _check(0 <= v <= 1, f"{prefix}.{name}", f"must be in [0, 1], got {v}")
+        _check(self.prefill <= self.buffer_size, f"{prefix}.prefill",
+               f"prefill ({self.prefill}) must not exceed buffer_size ({self.buffer_size})")
+        _check(self.batch_size <= self.buffer_size, f"{prefix}.batch_size",
+               f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
+        _check(self.prefill % self.num_envs == 0, f"{prefix}.prefill",
+               f"prefill ({self.prefill}) must be a multiple of num_envs ({self.num_envs})")
+        _check(self.num_envs <= self.buffer_size, f"{prefix}.num_envs",
+               f"num_envs ({self.num_envs}) must not exceed buffer_size ({self.buffer_size})")
+
+
+@dataclasses.dataclass(frozen=True)
+class SLConfig:
+    """The supervised baseline: the actor's architecture regressed onto predefined grasps."""
+
+    iterations: int = 50_000  # same as DDPG (paper)
+    batch_size: int = 256  # same as DDPG (paper)
+    lr: float = 1e-3
+    l2: float = 1e-4
+
+    def validate(self, prefix: str = "sl") -> None:
+        _check(self.iterations > 0, f"{prefix}.iterations", f"must be > 0, got {self.iterations}")
+        _check(self.batch_size > 0, f"{prefix}.batch_size", f"must be > 0, got {self.batch_size}")
+        _check(self.lr > 0, f"{prefix}.lr", f"must be > 0, got {self.lr}")
+        _check(self.l2 >= 0, f"{prefix}.l2", f"must be >= 0, got {self.l2}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """`python -m wce_mjx.train`: DDPG (all seeds, one program) and the SL baseline."""
+
+    preset: str = "paper"
+    seed: int = 0  # seeds run are seed, seed + 1, ..., seed + seeds - 1
+    seeds: int = 1
+    run_name: str = ""  # folder under experiments/runs/ ("" = preset + timestamp)
+    chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk
+    checkpoint_every: int = 5_000  # iterations; also at the end and on Ctrl-C
+    train_sl: bool = True
+    env: EnvConfig = EnvConfig()
+    net: NetworkConfig = NetworkConfig()
+    ddpg: DDPGConfig = DDPGConfig()
+    sl: SLConfig = SLConfig()
+
+    def validate(self, prefix: str = "") -> None:
+        p = (prefix + ".") if prefix else ""
+        _check(self.seeds >= 1, f"{p}seeds", f"must be >= 1, got {self.seeds}")
+        _check(self.seed >= 0, f"{p}seed", f"must be >= 0, got {self.seed}")
+        _check(self.chunk >= 1, f"{p}chunk", f"must be >= 1, got {self.chunk}")
+        _check(self.chunk % self.ddpg.num_envs == 0, f"{p}chunk",
+               f"must be a multiple of ddpg.num_envs ({self.ddpg.num_envs}), got {self.chunk}")
+        _check(self.ddpg.iterations % self.chunk == 0, f"{p}ddpg.iterations",
+               f"must be a multiple of chunk ({self.chunk}), got {self.ddpg.iterations}")
+        _check(self.checkpoint_every >= 1 and self.checkpoint_every % self.chunk == 0,
+               f"{p}checkpoint_every",
+               f"must be a positive multiple of chunk ({self.chunk}), got {self.checkpoint_every}")
+        _check(self.sl.iterations % self.chunk == 0, f"{p}sl.iterations",
+               f"must be a multiple of chunk ({self.chunk}), got {self.sl.iterations}")
+        self.env.validate(f"{p}env")
+        self.net.validate(f"{p}net")
+        self.ddpg.validate(f"{p}ddpg")
+        self.sl.validate(f"{p}sl")

@@ -22,6 +22,7 @@ axis works on them directly.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -81,6 +82,37 @@ class MLPHead(nn.Module):
             jnp.float32)
 
 
+class CriticHead(nn.Module):
+    """Q head on (h [..., F], a [..., A]) -> logit [..., 1]: FC hidden... with ReLU, then linear.
+
+    The first layer acts on the concatenation [h; a] (paper), written as the sum of two
+    products, W [h; a] + b = (W_h h + b) + W_a a, so that `pre(h)` (the F x H1 product) can
+    run once per state and `post(z, a)` once per sampled action (`wce_mjx.search`).
+    """
+
+    hidden: Sequence[int]
+    dtype: Any = jnp.float32
+
+    def setup(self) -> None:
+        dense = lambda n, **kw: nn.Dense(n, dtype=self.dtype, param_dtype=jnp.float32, **kw)  # noqa: E731
+        self.in_h = dense(self.hidden[0])
+        self.in_a = dense(self.hidden[0], use_bias=False)
+        self.layers = [dense(n) for n in self.hidden[1:]]
+        self.out = dense(1)
+
+    def pre(self, h: jax.Array) -> jax.Array:
+        return self.in_h(h.astype(self.dtype))
+
+    def post(self, z: jax.Array, a: jax.Array) -> jax.Array:
+        x = nn.relu(z + self.in_a(a.astype(self.dtype)))
+        for layer in self.layers:
+            x = nn.relu(layer(x))
+        return self.out(x).astype(jnp.float32)
+
+    def __call__(self, h: jax.Array, a: jax.Array) -> jax.Array:
+        return self.post(self.pre(h), a)
+
+
 @dataclasses.dataclass(frozen=True)
 class Networks:
     """The actor and critic as pure functions of (params, inputs).
@@ -90,6 +122,8 @@ class Networks:
     q_logit_from_features(params, h, a) -> float32[...]  (critic head, before the output map)
     q_from_features(params, h, a) -> float32[...]        (probability or value)
     critic(params, obs, a) -> float32[...]
+    head_pre(params, h) -> z [..., H1]; q_from_pre(params, z, a) -> q: the head split at its
+    first layer, q_from_pre(p, head_pre(p, h), a) == q_from_features(p, h, a).
     """
 
     config: NetworkConfig
@@ -114,6 +148,17 @@ class Networks:
         critic = {"trunk": critic_trunk, "head": self.critic_head.init(kd, h, a)}
         return actor, critic
 
+    def check_params(self, params: Params, which: str) -> None:
+        """ValueError naming `which` ('actor_params'/'critic_params') unless `params` has the
+        structure and shapes these networks make (checked by abstract evaluation, no compile)."""
+        want = _abstract_params(self)[0 if which.startswith("actor") else 1]
+        ok = jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(params) and all(
+            tuple(jnp.shape(g)) == w.shape for g, w in zip(
+                jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(want), strict=True))
+        if not ok:
+            raise ValueError(f"{which}: does not match these networks' parameters "
+                             f"(obs {self.obs_shape}, action {self.action_dim})")
+
     def actor(self, params: Params, obs: jax.Array) -> jax.Array:
         h = self.trunk.apply(params["trunk"], obs)
         return jnp.tanh(self.actor_head.apply(params["head"], h))
@@ -135,6 +180,20 @@ class Networks:
     def critic(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
         return self.q_from_features(params, self.features(params, obs), a)
 
+    def head_pre(self, params: Params, h: jax.Array) -> jax.Array:
+        return self.critic_head.apply(params["head"], h, method=CriticHead.pre)
+
+    def q_from_pre(self, params: Params, z: jax.Array, a: jax.Array) -> jax.Array:
+        """z [..., H1] broadcasts against a [..., d] (one state's z for K actions)."""
+        logit = self.critic_head.apply(params["head"], z, a, method=CriticHead.post)
+        return self.output(logit[..., 0])
+
+
+@functools.lru_cache(maxsize=64)
+def _abstract_params(nets: Networks) -> tuple[Any, Any]:
+    """Shapes of (actor, critic) params, by abstract evaluation (cached per Networks)."""
+    return jax.eval_shape(nets.init, jax.random.PRNGKey(0))
+
 
 def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: int,
                   critic_output: str = "probability") -> Networks:
@@ -155,7 +214,7 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
     return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
                     critic_output=critic_output, trunk=trunk,
                     actor_head=MLPHead(config.hidden, action_dim, dtype),
-                    critic_head=MLPHead(config.hidden, 1, dtype))
+                    critic_head=CriticHead(tuple(config.hidden), dtype))
 
 
 def param_count(params: Params) -> int:

@@ -1,0 +1,162 @@
+"""DDPG core: schedules, exploration, losses, vmap over seeds, and Pendulum-v1 (gymnax)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wce_mjx import ddpg
+from wce_mjx.config import ConfigError, DDPGConfig, NetworkConfig
+from wce_mjx.networks import make_networks
+from wce_mjx.replay import Transition
+
+TINY = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 16))
+
+
+@dataclasses.dataclass(frozen=True)
+class SpotTask:
+    """A one-step image task: reward 1 when the action's (x, y) is within 0.3 of a spot that
+    the 8x8 image shows (a bright pixel), so the optimum depends on the observation."""
+
+    obs_shape: tuple = (8, 8, 4)
+    action_dim: int = 3
+    critic_output: str = "probability"
+    periodic_dims: tuple = (2,)
+
+    def reset(self, key, n):
+        return jax.random.randint(key, (n, 2), 0, 8)
+
+    def observe(self, carry):
+        img = jnp.zeros((carry.shape[0], 8, 8, 4), jnp.uint8)
+        return img.at[jnp.arange(carry.shape[0]), carry[:, 0], carry[:, 1], :].set(255)
+
+    def step(self, carry, obs, action, key):
+        spot = carry.astype(jnp.float32) / 3.5 - 1.0
+        r = (jnp.linalg.norm(action[:, :2] - spot, axis=-1) < 0.3).astype(jnp.float32)
+        n = action.shape[0]
+        return self.reset(key, n), Transition(obs=obs, action=action, reward=r,
+                                              discount=jnp.zeros(n))
+
+
+SMALL = DDPGConfig(iterations=64, batch_size=16, buffer_size=64, prefill=16, num_envs=4,
+                   per_beta_iters=32, eps_iters=32, sigma_iters=32)
+
+
+def _trainer(cfg=SMALL):
+    task = SpotTask()
+    nets = make_networks(TINY, task.obs_shape, 3, "probability")
+    return ddpg.make_trainer(cfg, nets, task)
+
+
+def test_schedules_at_paper_iterations():
+    cfg = DDPGConfig()
+    want = {0: (1.0, 0.5, 0.4), 10_000: (0.525, 0.2575, 0.7), 20_000: (0.05, 0.015, 1.0),
+            50_000: (0.05, 0.015, 1.0)}
+    for t, (eps, sigma, beta) in want.items():
+        s = ddpg.schedules(cfg, jnp.asarray(t))
+        assert float(s["eps"]) == pytest.approx(eps, abs=1e-6)
+        assert float(s["sigma"]) == pytest.approx(sigma, abs=1e-6)
+        assert float(s["beta"]) == pytest.approx(beta, abs=1e-6)
+
+
+def test_exploration():
+    key = jax.random.PRNGKey(0)
+    a = jnp.tile(jnp.array([[0.95, -0.2, 0.99]]), (20_000, 1))
+    out = ddpg.explore(key, a, jnp.asarray(1.0), jnp.asarray(0.5), (2,))
+    assert bool(jnp.all(jnp.abs(out) <= 1.0))
+    greedy = ddpg.explore(key, a, jnp.asarray(0.0), jnp.asarray(0.5), (2,))
+    np.testing.assert_array_equal(np.asarray(greedy), np.asarray(a))
+    # x near the edge: about half the Gaussian samples leave [-1, 1] and are redrawn uniformly,
+    # so x's mean falls well below 0.95; yaw wraps instead of being redrawn
+    assert float(out[:, 0].mean()) < 0.7
+    mixed = ddpg.explore(key, a, jnp.asarray(0.3), jnp.asarray(0.5), (2,))
+    frac_changed = float(jnp.mean(jnp.any(mixed != a, axis=-1)))
+    assert frac_changed == pytest.approx(0.3, abs=0.02)
+    # wrap: a small sigma keeps x, y but crosses yaw over +1 -> near -1
+    tiny = ddpg.explore(key, a, jnp.asarray(1.0), jnp.asarray(0.02), (2,))
+    assert float(jnp.mean(tiny[:, 2] < 0)) > 0.2
+
+
+def test_update_lowers_critic_loss_on_fixed_batch():
+    tr = _trainer(dataclasses.replace(SMALL, per_alpha=0.0))
+    state = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    batch = jax.tree_util.tree_map(lambda x: x[:16], state.replay.data)
+    y = tr.td_target(state.agent, batch)
+    w = jnp.ones(16)
+    loss0 = tr.critic_loss(state.agent.critic, batch, y, w)[0]
+    agent, replay = state.agent, state.replay
+    upd = jax.jit(tr.update)
+    for i in range(20):
+        agent, replay, _ = upd(agent, replay, jax.random.PRNGKey(i), jnp.asarray(i))
+    loss1 = tr.critic_loss(agent.critic, batch, y, w)[0]
+    assert float(loss1) < float(loss0)
+
+
+def test_actor_loss_ascends_the_critic():
+    tr = _trainer()
+    state = jax.jit(tr.init)(jax.random.PRNGKey(1))
+    obs = state.replay.data.obs[:16]
+    agent = state.agent
+    for _ in range(30):
+        g = jax.grad(tr.actor_loss)(agent.actor, agent.critic, obs)
+        upd, opt = tr.actor_tx.update(g, agent.actor_opt, agent.actor)
+        import optax
+
+        agent = agent.replace(actor=optax.apply_updates(agent.actor, upd), actor_opt=opt)
+    q0 = tr.nets.critic(state.agent.critic, obs, tr.nets.actor(state.agent.actor, obs))
+    q1 = tr.nets.critic(state.agent.critic, obs, tr.nets.actor(agent.actor, obs))
+    assert float(q1.mean()) > float(q0.mean())
+
+
+def test_chunk_runs_and_counts_iterations():
+    tr = _trainer()
+    state = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    assert int(state.replay.size) == SMALL.prefill
+    state, m = jax.jit(lambda s: tr.chunk(s, 4))(state)
+    assert int(state.iteration) == 4 * SMALL.num_envs
+    assert int(state.replay.size) == SMALL.prefill + 4 * SMALL.num_envs
+    assert m["critic_loss"].shape == (4,)
+    assert np.all(np.isfinite(np.asarray(m["critic_loss"])))
+
+
+def test_seed_vmap_equals_separate_runs():
+    tr = _trainer()
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (3, 4, 5)])
+    run = jax.jit(jax.vmap(lambda k: tr.chunk(tr.init(k), 3)[0]))
+    many = run(keys)
+    one = run(keys[1:2])
+    for a, b in zip(jax.tree_util.tree_leaves(many.agent),
+                    jax.tree_util.tree_leaves(one.agent), strict=True):
+        np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b[0]), rtol=1e-5, atol=1e-6)
+
+
+def test_bad_settings_rejected_before_compile():
+    with pytest.raises(ConfigError, match="batch_size"):
+        _trainer(dataclasses.replace(SMALL, batch_size=65))
+    with pytest.raises(ConfigError, match="prefill"):
+        _trainer(dataclasses.replace(SMALL, prefill=6))
+    with pytest.raises(ConfigError, match="actor_lr"):
+        _trainer(dataclasses.replace(SMALL, actor_lr=0.0))
+    with pytest.raises(ConfigError, match="num_envs"):
+        _trainer(dataclasses.replace(SMALL, num_envs=0))
+
+
+@pytest.mark.slow
+def test_pendulum_v1_gymnax():
+    """The DDPG core on a peer environment: gymnax Pendulum-v1, mean return > -250.
+
+    Measured on 2 CPU cores: about -145 after 6,000 iterations (~1 minute)."""
+    from wce_mjx.tasks import PendulumTask
+
+    task = PendulumTask()
+    cfg = DDPGConfig(iterations=6000, batch_size=128, buffer_size=50_000, prefill=1000,
+                     num_envs=8, per_beta_iters=5000, eps_start=1.0, eps_end=1.0, eps_iters=5000,
+                     sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0)
+    nets = make_networks(NetworkConfig(hidden=(256, 256)), task.obs_shape, 1, "value")
+    tr = ddpg.make_trainer(cfg, nets, task)
+    state = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    state, _ = jax.jit(lambda s: tr.chunk(s, cfg.iterations // cfg.num_envs))(state)
+    ret = task.evaluate(lambda o: nets.actor(state.agent.actor, o), jax.random.PRNGKey(1), 32)
+    assert float(ret) > -250.0, float(ret)

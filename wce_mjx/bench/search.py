@@ -1,0 +1,145 @@
+"""Benchmark of the DDPG-WCE search over the critic (wce_mjx.search), paper networks.
+
+Full run (one H100): 1,100 states (the test evaluation's size) at 128 x 128 x 4; quick (CPU
+smoke test): 64 states at 32 x 32. Variants, all the paper's DDPG-WCE (R=3, N=64, M=6):
+
+- critic forward: trunk + head at one action per state (the unit of `ratio_vs_forward`).
+- network path, factored head: `search_critic` (trunk once per state, the head's feature
+  product once per state, only d x H1 + the rest of the head per sample). Target: at most
+  1.5x a critic forward.
+- network path, head on broadcast h: `search_critic(factored=False)`.
+- python loop over R: the factored path with one jitted call per iteration (plus one for
+  the trunk + noise and one to finish).
+- naive: the whole critic (trunk included) on every sample, `search_critic_naive`, in chunks
+  of states (all 1,100 at once needs a 35 GB buffer). Target: the network path >= 30x faster.
+
+Each timing: one call to compile (reported as compile_s = first call - steady call), one
+warm-up, then the median of `reps` calls, each ended by block_until_ready.
+"""
+
+from __future__ import annotations
+
+import functools
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import search as S
+from wce_mjx.bench.report import DEFAULT_OUT, record
+from wce_mjx.config import NetworkConfig, SearchConfig
+from wce_mjx.networks import Networks, Params, make_networks
+
+
+def _time(fn: Callable[[], Any], reps: int) -> tuple[float, float, Any]:
+    """(compile_s, median ms, output) of fn(); fn's outputs are blocked on."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    jax.block_until_ready(fn())  # warm-up
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t0)
+    med = statistics.median(ts)
+    return max(first - med, 0.0), med * 1e3, out
+
+
+def python_loop_search(networks: Networks, config: SearchConfig
+                       ) -> Callable[[Params, jax.Array, jax.Array, jax.Array],
+                                     tuple[jax.Array, jax.Array]]:
+    """The factored network path with a Python loop over the R iterations (one jit each)."""
+
+    @jax.jit
+    def start(params, obs, init_mean, key):
+        pre, _ = S.head_split(networks, params)
+        z = pre(networks.features(params, obs))
+        keys = jax.random.split(key, init_mean.shape[0])
+        eps = jax.vmap(lambda k: S.noise(k, config, networks.action_dim))(keys)  # [B, R, N, d]
+        carry = jax.vmap(lambda m: S._initial(m, config))(init_mean)
+        return z, carry, tuple(eps[:, r] for r in range(config.iterations))
+
+    @jax.jit
+    def step(params, z, carry, eps_r):
+        _, post = S.head_split(networks, params)
+        return jax.vmap(lambda zb, c, e: S._step(functools.partial(post, zb), config, c, e)[0]
+                        )(z, carry, eps_r)
+
+    @jax.jit
+    def finish(params, z, carry):
+        _, post = S.head_split(networks, params)
+        return jax.vmap(lambda zb, c: S._finish(functools.partial(post, zb), config, c))(z, carry)
+
+    def run(params, obs, init_mean, key):
+        z, carry, eps = start(params, obs, init_mean, key)
+        for e in eps:
+            carry = step(params, z, carry, e)
+        return finish(params, z, carry)
+
+    return run
+
+
+def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
+    """Measure the search variants; write `<out>/search.json`; return the rows."""
+    size, states = (32, 64) if quick else (128, 1100)
+    reps, naive_reps = (5, 2) if quick else (10, 3)
+    chunk = 16 if quick else 50
+    config = S.PRESETS["DDPG-WCE"]
+    nets = make_networks(NetworkConfig(), (size, size, 4), 3)
+    actor, critic = jax.jit(nets.init)(jax.random.key(0))
+    obs = jnp.asarray(np.random.default_rng(0).integers(0, 256, (states, size, size, 4)),
+                      jnp.uint8)
+    init = jax.block_until_ready(jax.jit(nets.actor)(actor, obs))
+    key = jax.random.key(1)
+
+    forward = jax.jit(nets.critic)
+    loop = python_loop_search(nets, config)
+    variants: list[tuple[str, Callable[[], Any], int]] = [
+        ("critic forward (trunk + head, 1 action)", lambda: forward(critic, obs, init), reps),
+        ("DDPG-WCE network path, factored head",
+         lambda: S.search_critic(nets, critic, obs, init, key, config), reps),
+        ("DDPG-WCE network path, head on broadcast h",
+         lambda: S.search_critic(nets, critic, obs, init, key, config, factored=False), reps),
+        ("DDPG-WCE python loop over R (jit per iteration)",
+         lambda: loop(critic, obs, init, key), reps),
+        (f"DDPG-WCE naive (whole critic per sample, chunks of {chunk})",
+         lambda: S.search_critic_naive(nets, critic, obs, init, key, config, chunk=chunk),
+         naive_reps),
+    ]
+    rows: list[dict[str, Any]] = []
+    results: dict[str, Any] = {}
+    for name, fn, n in variants:
+        compile_s, ms, res = _time(fn, n)
+        results[name] = res
+        rows.append(dict(variant=name, states=states, image=size, states_per_s=states / ms * 1e3,
+                         ms=ms, compile_s=compile_s, reps=n))
+    fwd_ms = rows[0]["ms"]
+    wce_ms = rows[1]["ms"]
+    ref_a, ref_q = results[rows[1]["variant"]]
+    for row in rows:
+        row["ratio_vs_forward"] = row["ms"] / fwd_ms
+        row["ratio_vs_wce"] = row["ms"] / wce_ms
+        res = results[row["variant"]]
+        if isinstance(res, tuple):  # agreement with the factored path (same keys)
+            row["max_abs_dq_vs_wce"] = float(jnp.max(jnp.abs(res[1] - ref_q)))
+    record("search", rows, out)
+    for r in rows:
+        print(f"{r['variant']:58s} {r['ms']:10.3f} ms {r['states_per_s']:12.0f} states/s "
+              f"x{r['ratio_vs_forward']:7.2f} fwd  compile {r['compile_s']:.1f} s")
+    return rows
+
+
+if __name__ == "__main__":
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    a = p.parse_args()
+    run(a.quick, a.out)

@@ -1,0 +1,298 @@
+"""DDPG (Lillicrap et al., 2016) with prioritized replay, as jitted pure functions.
+
+Read top to bottom: schedules -> exploration -> losses -> one update -> one round (collect
+`num_envs` transitions, then `num_envs` updates) -> a chunk of rounds under `lax.scan`.
+The host (`wce_mjx.train`) only calls `make_trainer(...).chunk` in a loop, logs and saves.
+
+The algorithm does not know about grasping: it talks to a `Task` (below), which owns the
+worlds. `wce_mjx.tasks` has the grasp task and gymnax's Pendulum-v1.
+
+Choices where the paper is silent (also in README):
+- Critic loss: binary cross-entropy on the critic's logit for a success-probability critic
+  (`critic_output="probability"`), squared error for an unbounded value critic. Both are
+  weighted by the prioritized-replay importance weights.
+- The actor ascends the critic's *logit* (for probability critics) rather than the
+  probability itself: same maximiser, but the gradient does not vanish where the sigmoid
+  saturates near 0, which is where a fresh actor's grasps are.
+- Adam with L2 regularisation: `optax.add_decayed_weights(l2)` before Adam, i.e. the
+  gradient of (l2 / 2) * ||theta||^2 over all parameters is added to the loss gradient.
+- TD target: y = r + discount * Q'(s', pi'(s')) with target networks (soft updates, tau);
+  `discount = gamma * (1 - terminal)`. One-step tasks store no next observation, and the
+  target is the reward. Probability targets are clipped to [0, 1].
+- Exploration (paper): with probability eps, a ~ N(actor(s), sigma^2); if any
+  non-periodic coordinate leaves [-1, 1] the whole action is redrawn uniformly; periodic
+  coordinates (the grasp yaw) are wrapped instead, since yaw -1 and +1 are the same grasp.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import chex
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from wce_mjx import replay as replay_lib
+from wce_mjx.config import DDPGConfig
+from wce_mjx.networks import Networks, Params
+from wce_mjx.replay import Replay, Transition
+
+
+class Task(Protocol):
+    """What DDPG needs from an environment: batched, pure, jit-able.
+
+    `carry` is the task's world state for `n` parallel worlds (any pytree).
+    """
+
+    obs_shape: tuple[int, ...]
+    action_dim: int
+    critic_output: str  # "probability" | "value"
+    periodic_dims: tuple[int, ...]  # action coordinates that wrap around [-1, 1)
+
+    def reset(self, key: chex.PRNGKey, n: int) -> Any: ...
+
+    def observe(self, carry: Any) -> jax.Array: ...
+
+    def step(self, carry: Any, obs: jax.Array, action: jax.Array,
+             key: chex.PRNGKey) -> tuple[Any, Transition]: ...
+
+
+# ----------------------------------------------------------------------------- schedules
+
+
+def linear_schedule(start: float, end: float, iters: int, t: jax.Array) -> jax.Array:
+    """start -> end linearly over the first `iters` iterations, then constant."""
+    frac = jnp.clip(jnp.asarray(t, jnp.float32) / iters, 0.0, 1.0)
+    return start + frac * (end - start)
+
+
+def schedules(cfg: DDPGConfig, t: jax.Array) -> dict[str, jax.Array]:
+    """eps, sigma (exploration) and beta (importance weights) at iteration t."""
+    return {
+        "eps": linear_schedule(cfg.eps_start, cfg.eps_end, cfg.eps_iters, t),
+        "sigma": linear_schedule(cfg.sigma_start, cfg.sigma_end, cfg.sigma_iters, t),
+        "beta": linear_schedule(cfg.per_beta_start, 1.0, cfg.per_beta_iters, t),
+    }
+
+
+# ----------------------------------------------------------------------------- exploration
+
+
+def wrap_periodic(a: jax.Array, periodic_dims: tuple[int, ...]) -> jax.Array:
+    """Wrap the periodic coordinates of actions [..., d] into [-1, 1)."""
+    if not periodic_dims:
+        return a
+    mask = jnp.zeros(a.shape[-1], bool).at[jnp.asarray(periodic_dims)].set(True)
+    return jnp.where(mask, jnp.mod(a + 1.0, 2.0) - 1.0, a)
+
+
+def explore(key: chex.PRNGKey, actor_action: jax.Array, eps: jax.Array, sigma: jax.Array,
+            periodic_dims: tuple[int, ...]) -> jax.Array:
+    """The paper's eps-Gaussian exploration on actions [n, d] in [-1, 1]."""
+    k_noise, k_uniform, k_coin = jax.random.split(key, 3)
+    n, d = actor_action.shape
+    noisy = actor_action + sigma * jax.random.normal(k_noise, (n, d))
+    noisy = wrap_periodic(noisy, periodic_dims)
+    bounded = jnp.ones(d, bool)
+    if periodic_dims:
+        bounded = bounded.at[jnp.asarray(periodic_dims)].set(False)
+    outside = jnp.any((jnp.abs(noisy) > 1.0) & bounded, axis=-1, keepdims=True)
+    uniform = jax.random.uniform(k_uniform, (n, d), minval=-1.0, maxval=1.0)
+    noisy = jnp.where(outside, uniform, noisy)
+    coin = jax.random.uniform(k_coin, (n, 1)) < eps
+    return jnp.where(coin, noisy, actor_action)
+
+
+# ----------------------------------------------------------------------------- agent
+
+
+@flax.struct.dataclass
+class AgentState:
+    actor: Params
+    critic: Params
+    target_actor: Params
+    target_critic: Params
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+
+
+@flax.struct.dataclass
+class TrainState:
+    """Everything a run needs to continue exactly: checkpoint this and nothing else."""
+
+    agent: AgentState
+    replay: Replay
+    carry: Any  # the task's worlds (num_envs of them)
+    key: jax.Array
+    iteration: jax.Array  # int32 [], updates done so far
+
+
+def adam_l2(lr: float, l2: float) -> optax.GradientTransformation:
+    """Adam with (coupled) L2 regularisation of coefficient l2."""
+    return optax.chain(optax.add_decayed_weights(l2), optax.adam(lr))
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    """The compiled pieces of one DDPG run, closed over static settings.
+
+    init(key) -> TrainState         fresh agent, replay prefilled with uniform-random actions
+    chunk(state, rounds) -> (state, metrics)   `rounds` x (collect num_envs, num_envs updates)
+    update(agent, replay, key, t) -> (agent, replay, metrics)   one DDPG update
+    All are un-jitted pure functions; `wce_mjx.train` jits and vmaps them over seeds.
+    """
+
+    cfg: DDPGConfig
+    nets: Networks
+    task: Task
+    actor_tx: optax.GradientTransformation
+    critic_tx: optax.GradientTransformation
+
+    # --- losses
+
+    def td_target(self, agent: AgentState, batch: Transition) -> jax.Array:
+        if batch.next_obs is None:  # one-step episodes: the target is the reward
+            y = batch.reward
+        else:
+            a_next = self.nets.actor(agent.target_actor, batch.next_obs)
+            q_next = self.nets.critic(agent.target_critic, batch.next_obs, a_next)
+            y = batch.reward + batch.discount * q_next
+        if self.nets.critic_output == "probability":
+            y = jnp.clip(y, 0.0, 1.0)
+        return jax.lax.stop_gradient(y)
+
+    def critic_loss(self, critic: Params, batch: Transition, y: jax.Array,
+                    weights: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+        """Importance-weighted BCE (probability) or squared error (value) -> (loss, (q, td))."""
+        h = self.nets.features(critic, batch.obs)
+        logit = self.nets.q_logit_from_features(critic, h, batch.action)
+        if self.nets.critic_output == "probability":
+            per_sample = optax.sigmoid_binary_cross_entropy(logit, y)
+        else:
+            per_sample = jnp.square(logit - y)
+        q = self.nets.output(logit)
+        return jnp.mean(weights * per_sample), (q, y - q)
+
+    def actor_loss(self, actor: Params, critic: Params, obs: jax.Array) -> jax.Array:
+        """-mean of the critic's logit (probability) or value at the actor's action."""
+        a = self.nets.actor(actor, obs)
+        h = jax.lax.stop_gradient(self.nets.features(critic, obs))
+        return -jnp.mean(self.nets.q_logit_from_features(critic, h, a))
+
+    # --- one update
+
+    def update(self, agent: AgentState, replay: Replay, key: chex.PRNGKey,
+               t: jax.Array) -> tuple[AgentState, Replay, dict[str, jax.Array]]:
+        cfg = self.cfg
+        beta = schedules(cfg, t)["beta"]
+        idx, batch, weights = replay_lib.sample(replay, key, cfg.batch_size, cfg.per_alpha, beta)
+        y = self.td_target(agent, batch)
+        (c_loss, (q, td)), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
+            agent.critic, batch, y, weights)
+        c_upd, critic_opt = self.critic_tx.update(c_grad, agent.critic_opt, agent.critic)
+        critic = optax.apply_updates(agent.critic, c_upd)
+        a_loss, a_grad = jax.value_and_grad(self.actor_loss)(agent.actor, critic, batch.obs)
+        a_upd, actor_opt = self.actor_tx.update(a_grad, agent.actor_opt, agent.actor)
+        actor = optax.apply_updates(agent.actor, a_upd)
+        soft = lambda tgt, new: optax.incremental_update(new, tgt, cfg.tau)  # noqa: E731
+        agent = AgentState(actor=actor, critic=critic,
+                           target_actor=soft(agent.target_actor, actor),
+                           target_critic=soft(agent.target_critic, critic),
+                           actor_opt=actor_opt, critic_opt=critic_opt)
+        replay = replay_lib.update_priorities(replay, idx, td, cfg.per_eps)
+        metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q),
+                   "td_abs": jnp.mean(jnp.abs(td)), "beta": beta}
+        return agent, replay, metrics
+
+    # --- collection
+
+    def collect(self, state: TrainState, key: chex.PRNGKey,
+                policy: Callable[[jax.Array, chex.PRNGKey], jax.Array]
+                ) -> tuple[Any, Transition]:
+        k_act, k_step = jax.random.split(key)
+        obs = self.task.observe(state.carry)
+        action = policy(obs, k_act)
+        return self.task.step(state.carry, obs, action, k_step)
+
+    def round(self, state: TrainState, _: Any = None) -> tuple[TrainState, dict[str, jax.Array]]:
+        """Collect num_envs transitions with exploration, then do num_envs updates."""
+        cfg = self.cfg
+        key, k_collect, k_update = jax.random.split(state.key, 3)
+        sched = schedules(cfg, state.iteration)
+
+        def policy(obs: jax.Array, k: chex.PRNGKey) -> jax.Array:
+            a = self.nets.actor(state.agent.actor, obs)
+            return explore(k, a, sched["eps"], sched["sigma"], self.task.periodic_dims)
+
+        carry, transitions = self.collect(state, k_collect, policy)
+        replay = replay_lib.add(state.replay, transitions)
+
+        def one(c, i):
+            agent, rb = c
+            agent, rb, m = self.update(agent, rb, jax.random.fold_in(k_update, i),
+                                       state.iteration + i)
+            return (agent, rb), m
+
+        (agent, replay), m = jax.lax.scan(one, (state.agent, replay), jnp.arange(cfg.num_envs))
+        metrics = jax.tree_util.tree_map(jnp.mean, m)
+        metrics.update(eps=sched["eps"], sigma=sched["sigma"],
+                       explore_reward=jnp.mean(transitions.reward))
+        state = TrainState(agent=agent, replay=replay, carry=carry, key=key,
+                           iteration=state.iteration + cfg.num_envs)
+        return state, metrics
+
+    def chunk(self, state: TrainState, rounds: int) -> tuple[TrainState, dict[str, jax.Array]]:
+        """`rounds` rounds under one lax.scan -> (state, per-round metrics [rounds])."""
+        return jax.lax.scan(self.round, state, None, length=rounds)
+
+    # --- initial state
+
+    def init(self, key: chex.PRNGKey) -> TrainState:
+        """Fresh networks and optimisers; replay prefilled with uniform-random actions."""
+        cfg = self.cfg
+        k_net, k_reset, k_fill, key = jax.random.split(key, 4)
+        actor, critic = self.nets.init(k_net)
+        agent = AgentState(actor=actor, critic=critic, target_actor=actor, target_critic=critic,
+                           actor_opt=self.actor_tx.init(actor),
+                           critic_opt=self.critic_tx.init(critic))
+        carry = self.task.reset(k_reset, cfg.num_envs)
+        example = self._example_transition(carry)
+        state = TrainState(agent=agent, replay=replay_lib.init(example, cfg.buffer_size),
+                           carry=carry, key=key, iteration=jnp.zeros((), jnp.int32))
+
+        def uniform(obs: jax.Array, k: chex.PRNGKey) -> jax.Array:
+            return jax.random.uniform(k, (obs.shape[0], self.task.action_dim), minval=-1.0,
+                                      maxval=1.0)
+
+        def fill(s: TrainState, k: chex.PRNGKey) -> tuple[TrainState, None]:
+            carry, tr = self.collect(s, k, uniform)
+            return s.replace(carry=carry, replay=replay_lib.add(s.replay, tr)), None
+
+        rounds = cfg.prefill // cfg.num_envs
+        state, _ = jax.lax.scan(fill, state, jax.random.split(k_fill, rounds))
+        return state
+
+    def _example_transition(self, carry: Any) -> Transition:
+        """Shapes/dtypes of one transition, without running the task."""
+        def one(c):
+            obs = self.task.observe(c)
+            a = jnp.zeros((obs.shape[0], self.task.action_dim), jnp.float32)
+            return self.task.step(c, obs, a, jax.random.PRNGKey(0))[1]
+        shapes = jax.eval_shape(one, carry)
+        return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape[1:], s.dtype), shapes)
+
+
+def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
+    """A Trainer for `task`; validates settings (before any compile)."""
+    cfg.validate()
+    if tuple(nets.obs_shape) != tuple(task.obs_shape) or nets.action_dim != task.action_dim:
+        raise ValueError(f"networks (obs {nets.obs_shape}, action {nets.action_dim}) do not match "
+                         f"the task (obs {task.obs_shape}, action {task.action_dim})")
+    if nets.critic_output != task.critic_output:
+        raise ValueError(f"critic_output {nets.critic_output!r} != task's {task.critic_output!r}")
+    return Trainer(cfg=cfg, nets=nets, task=task, actor_tx=adam_l2(cfg.actor_lr, cfg.l2),
+                   critic_tx=adam_l2(cfg.critic_lr, cfg.l2))
