@@ -1,0 +1,115 @@
+"""`python -m wce_mjx.ablate`: the paper's ablation of WCE's three enhancements (Figs. 4, 5).
+
+Variants (all with the same R, N, M, sigma^2, T; paper: R = 3): WCE (= DDPG-WCE), CE, WCE
+without actor_init (search starts at 0), without weighted_statistic (equal elite weights),
+without record_best (return the last elite mean). Success per block on the training blocks
+(Fig. 4) and the testing blocks (Fig. 5), on the same placements and search noise as
+`wce_mjx.evaluate`. Writes `experiments/results/<run>/ablation.{json,md}`,
+`ablation_per_block.csv`, `fig4_ablation_train.png`, `fig5_ablation_test.png`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wce_mjx import blocks, cli, evaluate
+from wce_mjx.config import ConfigError, EvalConfig
+
+VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
+LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}
+
+
+def per_block_rates(rewards: dict[str, np.ndarray]) -> dict[str, dict[int, float]]:
+    """{variant: {block id: success rate over all seeds and episodes}}."""
+    ids = rewards["_block_ids"]
+    return {v: {b.id: float(rewards[v][:, ids == b.id].mean()) for b in blocks.catalog()}
+            for v in rewards if not v.startswith("_")}
+
+
+def plot(rates: dict[str, dict[int, float]], split: str, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ids = blocks.TRAIN_IDS if split == "train" else blocks.TEST_IDS
+    variants = list(rates)
+    width = 0.8 / len(variants)
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(ids) + 2), 3.6))
+    x = np.arange(len(ids))
+    for i, v in enumerate(variants):
+        ax.bar(x + (i - (len(variants) - 1) / 2) * width, [100 * rates[v][b] for b in ids],
+               width, label=LABELS.get(v, v))
+    ax.set_xticks(x, [f"block_{b}\n{blocks.block(b).name}" for b in ids], fontsize=8)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=len(variants), loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
+    r = meta["eval_config"]["search"]["iterations"]
+    lines = [f"# Ablation of WCE ({meta['run']}): R = {r}",
+             "", f"{meta['seeds']} seed(s), {meta['episodes']} episodes per block; card: "
+             f"{meta['card']}; commit: {meta['commit']}.", "",
+             "| Variant | Train | Test |", "|---|---|---|"]
+    for v in VARIANTS:
+        if v in summary["splits"]["train"]:
+            tr, te = summary["splits"]["train"][v], summary["splits"]["test"][v]
+            lines.append(f"| {LABELS.get(v, v)} | {100 * tr['seed_mean']:.2f} +- "
+                         f"{100 * tr['ci95']:.2f}% | {100 * te['seed_mean']:.2f} +- "
+                         f"{100 * te['ci95']:.2f}% |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m wce_mjx.ablate",
+        description="Ablate WCE's enhancements on every block (paper Figs. 4, 5): WCE, CE, "
+                    "w/o actor_init, w/o weighted_statistic, w/o record_best.")
+    parser.add_argument("--run", default="latest",
+                        help="run folder (name under experiments/runs/, path, or 'latest')")
+    parser.add_argument("--out", default=None,
+                        help="results folder (default experiments/results/<run name>)")
+    cli.add_config_args(parser, EvalConfig)
+    args = parser.parse_args(argv)
+    try:
+        cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
+        cfg.validate()
+        env, nets, params, run_dir = evaluate.load(args.run)
+    except ConfigError as e:
+        parser.error(str(e))
+    except Exception as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    t0 = time.time()
+    rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS)
+    summary = evaluate.summarise(rewards)
+    seeds = int(rewards[VARIANTS[0]].shape[0])
+    meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0)
+    out_dir = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
+    md = markdown(summary, meta)
+    evaluate.write_results(out_dir, "ablation", summary, meta, md)
+    rates = per_block_rates(rewards)
+    r = cfg.search.iterations
+    plot(rates, "train", out_dir / "fig4_ablation_train.png",
+         f"Fig. 4: success on training blocks (R = {r})")
+    plot(rates, "test", out_dir / "fig5_ablation_test.png",
+         f"Fig. 5: success on testing blocks (R = {r})")
+    print(md)
+    print(f"wrote {out_dir}/ablation.md, ablation.json, ablation_per_block.csv, "
+          f"fig4_ablation_train.png, fig5_ablation_test.png ({time.time() - t0:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Checkpoints of whole training states (Orbax), written atomically.
+
+Orbax writes each step into a temporary folder and renames it when complete, so a run killed
+at any moment (even `kill -9`) leaves either the previous checkpoint or the new one, never a
+half-written one. `restore` checks the tree against the expected structure and raises
+`CheckpointError` with the folder's name when a checkpoint is missing or unreadable.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint folder is missing, empty or corrupt."""
+
+
+def _manager(directory: Path, keep: int = 2) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False,
+                                           create=True)
+    return ocp.CheckpointManager(directory.resolve(), options=options)
+
+
+def save(directory: Path, step: int, state: Any, keep: int = 2) -> None:
+    """Save `state` (any pytree of arrays) as `step`; keeps the newest `keep` steps."""
+    with _manager(directory, keep) as mngr:
+        mngr.save(step, args=ocp.args.StandardSave(state), force=True)
+        mngr.wait_until_finished()
+
+
+def latest_step(directory: Path) -> int | None:
+    if not directory.exists():
+        return None
+    with _manager(directory) as mngr:
+        return mngr.latest_step()
+
+
+def restore(directory: Path, abstract_state: Any, step: int | None = None) -> tuple[int, Any]:
+    """Restore the newest (or given) step into the structure of `abstract_state`.
+
+    abstract_state: a pytree of jax.ShapeDtypeStruct (e.g. from jax.eval_shape).
+    """
+    if not directory.exists():
+        raise CheckpointError(f"no checkpoint folder at {directory}")
+    with _manager(directory) as mngr:
+        step = mngr.latest_step() if step is None else step
+        if step is None:
+            raise CheckpointError(f"no complete checkpoint in {directory}")
+        try:
+            state = mngr.restore(step, args=ocp.args.StandardRestore(abstract_state))
+        except Exception as e:  # orbax raises many types for unreadable data
+            raise CheckpointError(
+                f"checkpoint {directory / str(step)} is corrupt or does not match this "
+                f"run's configuration: {type(e).__name__}: {e}") from e
+    leaves_ok = jax.tree_util.tree_structure(state) == jax.tree_util.tree_structure(abstract_state)
+    if not leaves_ok:
+        raise CheckpointError(f"checkpoint {directory / str(step)} has an unexpected structure")
+    return step, state

@@ -1,0 +1,118 @@
+"""Command lines generated from the frozen config dataclasses.
+
+Every field of a (nested) config becomes a flag named by its dotted path, e.g.
+`--ddpg.batch_size 64` or `--env.camera.image_size 32`. Tuples take comma-separated values
+(`--net.hidden 64,32`), booleans take true/false. A preset supplies the starting values;
+flags override them. `--help` lists every flag with its paper default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+from wce_mjx.config import ConfigError
+
+
+def _fields(cls: type, prefix: str = "") -> Iterator[tuple[str, type, Any]]:
+    """(dotted name, type, default) of every leaf field of a dataclass, depth first."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        name = prefix + f.name
+        if dataclasses.is_dataclass(tp):
+            yield from _fields(tp, name + ".")
+        else:
+            yield name, tp, default
+
+
+def _parser_for(tp: type, name: str) -> Callable[[str], Any]:
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        def parse_bool(s: str) -> bool:
+            if s.lower() in ("1", "true", "yes", "on"):
+                return True
+            if s.lower() in ("0", "false", "no", "off"):
+                return False
+            raise argparse.ArgumentTypeError(f"--{name}: expected true/false, got {s!r}")
+        return parse_bool
+    if origin is tuple:
+        (elem, *_rest) = typing.get_args(tp)
+        conv = _parser_for(elem, name)
+        return lambda s: tuple(conv(x) for x in s.split(",") if x.strip())
+    if tp in (int, float, str):
+        def parse(s: str, tp=tp) -> Any:
+            try:
+                return tp(s)
+            except ValueError as e:
+                raise argparse.ArgumentTypeError(
+                    f"--{name}: expected {tp.__name__}, got {s!r}") from e
+        return parse
+    raise TypeError(f"unsupported config field type {tp} for {name}")
+
+
+def _fmt(v: Any) -> str:
+    return ",".join(map(str, v)) if isinstance(v, tuple) else str(v)
+
+
+def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()
+                    ) -> None:
+    """Add one `--dotted.name` flag per leaf field of `cls` (default None = keep preset)."""
+    group = parser.add_argument_group(f"{cls.__name__} fields (paper defaults)")
+    for name, tp, default in _fields(cls):
+        if name in skip:
+            continue
+        group.add_argument(f"--{name}", dest=name, type=_parser_for(tp, name), default=None,
+                           metavar=typing.get_origin(tp) and "A,B,..." or getattr(
+                               tp, "__name__", "V").upper(),
+                           help=f"default {_fmt(default)}")
+
+
+def replace_path(cfg: Any, path: str, value: Any) -> Any:
+    """dataclasses.replace on a dotted path of nested frozen dataclasses."""
+    head, _, rest = path.partition(".")
+    if not dataclasses.is_dataclass(cfg) or head not in {f.name for f in dataclasses.fields(cfg)}:
+        raise ConfigError(f"{path}: unknown config field")
+    if rest:
+        return dataclasses.replace(cfg, **{head: replace_path(getattr(cfg, head), rest, value)})
+    return dataclasses.replace(cfg, **{head: value})
+
+
+def overrides(args: argparse.Namespace, cls: type) -> dict[str, Any]:
+    """The config flags the user actually gave, by dotted name."""
+    names = {n for n, _, _ in _fields(cls)}
+    return {k: v for k, v in vars(args).items() if k in names and v is not None}
+
+
+def apply(cfg: Any, values: Mapping[str, Any]) -> Any:
+    for path, value in values.items():
+        cfg = replace_path(cfg, path, value)
+    return cfg
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A JSON-able dict of a config (tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(cls: type, data: Mapping[str, Any]) -> Any:
+    """Rebuild a config from `to_dict` output; unknown keys raise ConfigError."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(f"unknown config fields for {cls.__name__}: {sorted(unknown)}")
+    kwargs = {}
+    for k, v in data.items():
+        tp = hints[k]
+        if dataclasses.is_dataclass(tp):
+            kwargs[k] = from_dict(tp, v)
+        elif typing.get_origin(tp) is tuple:
+            kwargs[k] = tuple(v)
+        else:
+            kwargs[k] = v
+    return cls(**kwargs)

@@ -1,0 +1,327 @@
+"""`python -m wce_mjx.evaluate` (`make eval`): the five approaches of Table I on every block.
+
+Every approach sees the same block placements (common random numbers: one placement key for
+the whole evaluation) and, for the searches, the same sampling noise, so differences between
+approaches are paired episode by episode. Per block `episodes` placements (paper: 100); every
+seed of the run is evaluated on the same placements.
+
+Statistics, per split (train = 7 blocks, test = 11 blocks):
+- rate: the success rate over all episodes of the split and all seeds;
+- ci95: the paper's interval 1.96 * sqrt(p (1 - p) / n), n = episodes of the split of ONE
+  seed (the paper evaluates one agent), computed at the seed-mean rate;
+- seed_mean / seed_std / seed_min / seed_max: the spread of the per-seed rates;
+- paired test of DDPG-WCE against every other approach: exact McNemar test on the discordant
+  episode pairs (same placement, same seed), two-sided.
+
+Writes `experiments/results/<run>/table1.md`, `table1.json` and `per_block.csv`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import blocks, cli
+from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "experiments" / "results"
+
+PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
+    "SL": (97.71, 1.11, 40.18, 2.90),
+    "DDPG": (94.71, 1.66, 57.00, 2.93),
+    "CE": (79.00, 3.02, 53.09, 2.95),
+    "DDPG-CE": (97.00, 1.26, 60.73, 2.89),
+    "DDPG-WCE": (97.57, 1.14, 62.91, 2.85),
+}
+APPROACHES = tuple(PAPER_TABLE1)
+SEARCH_SWITCHES = {  # search approaches: (actor_init, weighted, record_best)
+    "CE": (False, False, False),
+    "DDPG-CE": (True, False, False),
+    "DDPG-WCE": (True, True, True),
+    "w/o actor_init": (False, True, True),
+    "w/o weighted_statistic": (True, False, True),
+    "w/o record_best": (True, True, False),
+}
+
+
+def search_config(base: SearchConfig, name: str) -> SearchConfig:
+    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of approach `name`."""
+    a, w, r = SEARCH_SWITCHES[name]
+    return dataclasses.replace(base, actor_init=a, weighted=w, record_best=r)
+
+
+def ci95(p: float, n: int) -> float:
+    """The paper's 95% normal interval half-width, 1.96 sqrt(p (1 - p) / n)."""
+    return 1.96 * math.sqrt(max(p * (1 - p), 0.0) / n)
+
+
+def mcnemar_exact(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
+    """Exact two-sided McNemar test of paired binary outcomes a, b (same shape)."""
+    a, b = np.asarray(a, bool).ravel(), np.asarray(b, bool).ravel()
+    n01 = int(np.sum(~a & b))  # b succeeded where a failed
+    n10 = int(np.sum(a & ~b))
+    n = n01 + n10
+    if n == 0:
+        p = 1.0
+    else:
+        k = min(n01, n10)
+        tail = sum(math.comb(n, i) for i in range(k + 1))
+        p = min(1.0, 2.0 * tail / 2.0**n)
+    return {"a_only": n10, "b_only": n01, "discordant": n, "p_value": p}
+
+
+# ----------------------------------------------------------------------------- episodes
+
+
+@dataclasses.dataclass(frozen=True)
+class Episodes:
+    """The evaluation set: `episodes` placements of each of the 18 blocks."""
+
+    block_ids: np.ndarray  # int32 [E] (E = 18 * episodes), block-major
+    states: Any  # env.State with leading [E]
+    obs: jax.Array  # uint8 [E, S, S, 4]
+
+
+def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] = tuple(
+        range(1, blocks.NUM_BLOCKS + 1))) -> Episodes:
+    ids = np.repeat(np.asarray(block_ids, np.int32), cfg.episodes)
+    keys = jax.random.split(jax.random.PRNGKey(cfg.placement_seed), len(ids))
+    states = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(ids))
+    obs = jax.jit(jax.vmap(env.observe))(states)
+    return Episodes(block_ids=ids, states=states, obs=obs)
+
+
+def _chunked(fn: Callable, n: int, chunk: int, *args: Any) -> Any:
+    """fn over the leading axis of args in chunks of `chunk` (the last one padded, so one
+    compiled shape serves every chunk)."""
+    outs = []
+    for lo in range(0, n, chunk):
+        hi = min(lo + chunk, n)
+        pad = chunk - (hi - lo) if n > chunk else 0
+
+        def take(x, lo=lo, hi=hi, pad=pad):
+            x = x[lo:hi]
+            return jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) if pad else x
+
+        out = fn(*[jax.tree_util.tree_map(take, a) for a in args])
+        outs.append(jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], out))
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
+
+
+class Evaluator:
+    """Actions of each approach and the grasp outcomes, for every seed of a run."""
+
+    def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig):
+        from wce_mjx import search
+
+        self.env, self.nets, self.params, self.cfg = env, nets, params, cfg
+        self.seeds = int(jax.tree_util.tree_leaves(params["actor"])[0].shape[0])
+        self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
+        self._grasp = jax.jit(jax.vmap(env.grasp))
+        self._search = search
+
+    def _policy(self, params: Any, episodes: Episodes) -> jax.Array:
+        """Actions [S, E, 3] of seed-stacked actor-architecture params."""
+        n = len(episodes.block_ids)
+        per_chunk = lambda o: jnp.swapaxes(self._actor(params, o), 0, 1)  # noqa: E731  [E', S, 3]
+        return jnp.swapaxes(_chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs), 0, 1)
+
+    def actions(self, approach: str, episodes: Episodes) -> jax.Array:
+        """Actions [S, E, 3] of `approach` on the evaluation set."""
+        cfg, n = self.cfg, len(episodes.block_ids)
+        if approach == "SL":
+            if "sl" not in self.params:
+                raise ConfigError("approach SL: the run has no SL checkpoint (train_sl=false)")
+            return self._policy(self.params["sl"], episodes)
+        actor = self._policy(self.params["actor"], episodes)
+        if approach == "DDPG":
+            return actor
+        scfg = search_config(cfg.search, approach)
+        key = jax.random.PRNGKey(cfg.search_seed)
+        out = []
+        for s in range(self.seeds):
+            critic = jax.tree_util.tree_map(lambda x, s=s: x[s], self.params["critic"])
+            a = _chunked(lambda o, m, critic=critic: self._search.search_critic(
+                self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
+                actor[s])
+            out.append(a)
+        return jnp.stack(out)
+
+    def outcomes(self, actions: jax.Array, episodes: Episodes) -> np.ndarray:
+        """Rewards [S, E] (float 0/1) of grasping with actions [S, E, 3]."""
+        s, e = actions.shape[:2]
+        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
+            (s * e, *x.shape[1:])), episodes.states)
+        flat = actions.reshape(s * e, 3)
+        reward, _ = _chunked(self._grasp, s * e, self.cfg.grasp_chunk, states, flat)
+        return np.asarray(reward).reshape(s, e)
+
+
+def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
+             approaches: tuple[str, ...], progress: bool = True) -> dict[str, np.ndarray]:
+    """Rewards [S, 18 * episodes] of every approach, on shared placements."""
+    from tqdm import tqdm
+
+    cfg.validate()
+    for a in approaches:
+        if a not in APPROACHES and a not in SEARCH_SWITCHES:
+            known = list(dict.fromkeys(APPROACHES + tuple(SEARCH_SWITCHES)))
+            raise ConfigError(f"approaches: unknown approach {a!r}; known: {known}")
+    ev = Evaluator(env, nets, params, cfg)
+    episodes = make_episodes(env, cfg)
+    out = {}
+    for a in tqdm(approaches, desc="approaches", disable=not progress):
+        out[a] = ev.outcomes(ev.actions(a, episodes), episodes)
+    out["_block_ids"] = episodes.block_ids
+    return out
+
+
+# ----------------------------------------------------------------------------- summaries
+
+
+def split_mask(block_ids: np.ndarray, split: str) -> np.ndarray:
+    ids = blocks.TRAIN_IDS if split == "train" else blocks.TEST_IDS
+    return np.isin(block_ids, ids)
+
+
+def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE") -> dict[str, Any]:
+    """Per split and approach: rates, intervals, seed spread; paired tests vs `reference`."""
+    ids = rewards["_block_ids"]
+    names = [k for k in rewards if not k.startswith("_")]
+    out: dict[str, Any] = {"splits": {}, "per_block": []}
+    for split in ("train", "test"):
+        m = split_mask(ids, split)
+        rows = {}
+        for a in names:
+            r = rewards[a][:, m]  # [S, n]
+            per_seed = r.mean(axis=1)
+            p = float(per_seed.mean())
+            rows[a] = {"rate": float(r.mean()), "ci95": ci95(p, int(m.sum())),
+                       "seed_mean": p, "seed_std": float(per_seed.std()),
+                       "seed_min": float(per_seed.min()), "seed_max": float(per_seed.max()),
+                       "per_seed": [float(x) for x in per_seed], "episodes_per_seed": int(m.sum()),
+                       "seeds": int(r.shape[0])}
+            if reference in rewards and a != reference:
+                rows[a]["paired_vs_" + reference] = mcnemar_exact(rewards[a][:, m],
+                                                                  rewards[reference][:, m])
+        out["splits"][split] = rows
+    for b in blocks.catalog():
+        m = ids == b.id
+        for a in names:
+            r = rewards[a][:, m]
+            for s in range(r.shape[0]):
+                out["per_block"].append({"block": b.id, "name": b.name, "split": b.split,
+                                         "approach": a, "seed_index": s,
+                                         "successes": int(r[s].sum()), "episodes": int(m.sum()),
+                                         "rate": float(r[s].mean())})
+    return out
+
+
+def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
+    lines = [f"# Table I: success rates ({meta.get('run', '')})", "",
+             f"{meta.get('seeds', '?')} seed(s), {meta.get('episodes', '?')} episodes per block "
+             f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}.",
+             "Ours: mean over seeds +- the paper's 95% interval 1.96 sqrt(p(1-p)/n) (n = episodes "
+             "of the split for one seed); [min, max] over seeds. Paired: exact McNemar test of "
+             "DDPG-WCE against the approach, all seeds' episodes.", "",
+             "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
+             "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
+    tr, te = summary["splits"]["train"], summary["splits"]["test"]
+    for a in tr:
+        def cell(r):
+            return (f"{100 * r['seed_mean']:.2f} +- {100 * r['ci95']:.2f}% "
+                    f"[{100 * r['seed_min']:.1f}, {100 * r['seed_max']:.1f}]")
+        paper = PAPER_TABLE1.get(a)
+        pp = (f"{paper[0]:.2f} +- {paper[1]:.2f}%", f"{paper[2]:.2f} +- {paper[3]:.2f}%") \
+            if paper else ("", "")
+        pt = te[a].get("paired_vs_DDPG-WCE")
+        ptxt = (f"WCE-only {pt['b_only']}, {a}-only {pt['a_only']}, p = {pt['p_value']:.3g}"
+                if pt else "")
+        lines.append(f"| {a} | {cell(tr[a])} | {cell(te[a])} | {pp[0]} | {pp[1]} | {ptxt} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[str, Any],
+                  markdown: str) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / f"{name}.json").write_text(json.dumps({"meta": meta, **summary}, indent=2))
+    (out_dir / f"{name}.md").write_text(markdown)
+    with (out_dir / f"{name}_per_block.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(summary["per_block"][0]))
+        w.writeheader()
+        w.writerows(summary["per_block"])
+
+
+def load(run: str) -> tuple[Any, Any, dict[str, Any], Path]:
+    """(env, nets, params, run_dir) of a trained run."""
+    from wce_mjx import train
+    from wce_mjx.env import GraspEnv
+
+    run_dir = train.resolve_run(run)
+    params = train.load_params(run_dir)
+    cfg = params["config"]
+    return GraspEnv(cfg.env), params["nets"], params, run_dir
+
+
+def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float) -> dict[str, Any]:
+    from wce_mjx.bench.report import provenance
+
+    return {"run": run_dir.name, "episodes": cfg.episodes, "seeds": seeds, "wall_s": wall_s,
+            "eval_config": cli.to_dict(cfg), **provenance()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m wce_mjx.evaluate",
+        description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on all 18 "
+                    "blocks (Table I); writes experiments/results/<run>/table1.{md,json} and "
+                    "table1_per_block.csv.")
+    parser.add_argument("--run", default="latest",
+                        help="run folder (name under experiments/runs/, path, or 'latest')")
+    parser.add_argument("--approaches", default=",".join(APPROACHES),
+                        help=f"comma-separated subset of {','.join(APPROACHES)}")
+    parser.add_argument("--out", default=None, help="results folder (default "
+                        "experiments/results/<run name>)")
+    cli.add_config_args(parser, EvalConfig)
+    args = parser.parse_args(argv)
+    try:
+        cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
+        cfg.validate()
+        approaches = tuple(a for a in args.approaches.split(",") if a)
+        bad = [a for a in approaches if a not in APPROACHES]
+        if bad:
+            raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
+        env, nets, params, run_dir = load(args.run)
+    except ConfigError as e:
+        parser.error(str(e))
+    except Exception as e:  # missing/corrupt checkpoints
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    t0 = time.time()
+    rewards = evaluate(env, nets, params, cfg, approaches)
+    summary = summarise(rewards)
+    seeds = int(next(v for k, v in rewards.items() if not k.startswith("_")).shape[0])
+    meta = meta_for(run_dir, cfg, seeds, time.time() - t0)
+    out_dir = Path(args.out) if args.out else RESULTS / run_dir.name
+    write_results(out_dir, "table1", summary, meta, table1_markdown(summary, meta))
+    print(table1_markdown(summary, meta))
+    print(f"wrote {out_dir}/table1.md, table1.json, table1_per_block.csv "
+          f"({time.time() - t0:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""`python -m wce_mjx.figures` (also run by `make eval`): Figs. 1 and 2 and training curves.
+
+- Fig. 1: the critic's Q over the gripper's (x, y) at the best yaw, for one test state,
+  beside the state's RGB and depth images (`fig1_q_map.png`).
+- Fig. 2: one CE and one WCE iteration on a step-shaped 2-D Q with the optimum at (0.5, 0.5)
+  from the initial mean (0.3, 0.3), M = 6, T = 0.2 (`fig2_ce_vs_wce.png`); needs no run.
+- Training curves from the run's metrics.jsonl (`training_curves.png`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import blocks
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def q_map(nets: Any, critic: Any, obs: jax.Array, grid: int = 64, yaws: int = 16
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Q [grid, grid] over action (x, y) in [-1, 1]^2 maximised over `yaws` yaws, and the
+    argmax yaw [grid, grid] (action units). Row 0 is y = +1 (image orientation)."""
+    xs = jnp.linspace(-1, 1, grid)
+    ys = jnp.linspace(1, -1, grid)
+    ws = jnp.linspace(-1, 1, yaws, endpoint=False)
+    a = jnp.stack(jnp.meshgrid(xs, ys, ws, indexing="xy"), -1).reshape(-1, 3)  # [g*g*y, 3]
+
+    @jax.jit
+    def f(critic, obs, a):
+        h = nets.features(critic, obs[None])[0]
+        z = nets.head_pre(critic, h)
+        return nets.q_from_pre(critic, z, a)
+
+    q = np.asarray(f(critic, obs, a)).reshape(grid, grid, yaws)
+    return q.max(-1), np.asarray(ws)[q.argmax(-1)]
+
+
+def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TEST_IDS[0],
+         seed: int = 0) -> dict[str, Any]:
+    """Fig. 1 for one placement of `block_id` (a test block by default)."""
+    plt = _plt()
+    state = env.reset(jax.random.PRNGKey(seed), block_id)
+    obs = env.observe(state)
+    qmax, _ = q_map(nets, critic, obs)
+    half = env.config.workspace_half
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
+    axes[0].imshow(np.asarray(obs[..., :3]))
+    axes[0].set_title(f"RGB: block_{block_id} ({blocks.block(block_id).name})")
+    axes[1].imshow(np.asarray(obs[..., 3]), cmap="gray")
+    axes[1].set_title("depth (height above table)")
+    im = axes[2].imshow(qmax, extent=(-half, half, -half, half), cmap="viridis", vmin=0, vmax=1)
+    bx, by = float(state.pose[0]), float(state.pose[1])
+    axes[2].plot([bx], [by], "r+", ms=10, label="block COM")
+    axes[2].set_title("critic Q(s, (x, y, best yaw))")
+    axes[2].set_xlabel("x (m)")
+    axes[2].set_ylabel("y (m)")
+    axes[2].legend(fontsize=7, loc="lower right")
+    fig.colorbar(im, ax=axes[2], fraction=0.046)
+    for ax in axes[:2]:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return {"block": block_id, "q_max": float(qmax.max()), "q_min": float(qmax.min())}
+
+
+def fig2(path: Path, seed: int = 0) -> dict[str, Any]:
+    """Fig. 2: CE vs WCE means after one iteration on the toy step Q."""
+    from wce_mjx import search
+
+    plt = _plt()
+    d = search.fig2_toy(jax.random.PRNGKey(seed))
+    g = np.linspace(-1, 1, 200)
+    qq = np.asarray(search.fig2_q(jnp.stack(np.meshgrid(g, g), -1)))
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.contourf(g, g, qq, levels=[0, 0.5, 1.01], colors=["#f4f4f4", "#cde6cd"])
+    ax.scatter(*d["samples"].T, marker="*", s=25, c="0.45", label="samples")
+    ax.scatter(*d["elites"].T, s=110, facecolors="none", edgecolors="tab:blue",
+               label=f"elites (M={len(d['elites'])})")
+    ax.scatter(*d["optimum"], marker="*", s=260, c="gold", edgecolors="k", label="optimum")
+    ax.scatter(*d["init_mean"], marker="^", s=90, c="tab:green", label="initial mean")
+    ax.scatter(*d["ce_mean"], marker="s", s=80, c="tab:red", label="CE mean")
+    ax.scatter(*d["wce_mean"], marker="D", s=80, c="tab:purple", label="WCE mean (T=0.2)")
+    ax.set_xlim(-0.4, 1.0)
+    ax.set_ylim(-0.4, 1.0)
+    ax.set_aspect("equal")
+    ax.set_title("Fig. 2: CE vs WCE, one iteration")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    opt = d["optimum"]
+    return {"ce_dist": float(np.linalg.norm(d["ce_mean"] - opt)),
+            "wce_dist": float(np.linalg.norm(d["wce_mean"] - opt))}
+
+
+def training_curves(run_dir: Path, path: Path) -> list[str]:
+    """Per-seed curves of every logged metric -> PNG; returns the metrics drawn."""
+    plt = _plt()
+    recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x]
+    panels = [("ddpg", "critic_loss"), ("ddpg", "actor_loss"), ("ddpg", "q_mean"),
+              ("ddpg", "explore_reward"), ("ddpg", "eps"), ("ddpg", "sigma"), ("ddpg", "beta"),
+              ("sl", "sl_loss")]
+    panels = [p for p in panels if any(r["phase"] == p[0] and p[1] in r for r in recs)]
+    cols = 4
+    rows = (len(panels) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), squeeze=False)
+    for ax, (phase, key) in zip(axes.ravel(), panels, strict=False):
+        for s in sorted({r["seed"] for r in recs if r["phase"] == phase}):
+            pts = [(r["iteration"], r[key]) for r in recs
+                   if r["phase"] == phase and r["seed"] == s and key in r]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), lw=1, label=f"seed {s}")
+        ax.set_title(f"{phase}: {key}", fontsize=9)
+        ax.set_xlabel("iteration", fontsize=8)
+    for ax in axes.ravel()[len(panels):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [f"{p}/{k}" for p, k in panels]
+
+
+def main(argv: list[str] | None = None) -> int:
+    from wce_mjx import evaluate, train
+
+    parser = argparse.ArgumentParser(prog="python -m wce_mjx.figures",
+                                     description="Draw Figs. 1, 2 and the training curves of a "
+                                                 "run into experiments/results/<run>/.")
+    parser.add_argument("--run", default="latest",
+                        help="run folder (name under experiments/runs/, path, or 'latest'); "
+                             "'none' draws only Fig. 2")
+    parser.add_argument("--out", default=None, help="results folder")
+    parser.add_argument("--block", type=int, default=blocks.TEST_IDS[0],
+                        help="block id of the Fig. 1 state (default: the first test block)")
+    args = parser.parse_args(argv)
+    if not 1 <= args.block <= blocks.NUM_BLOCKS:
+        parser.error(f"--block: must be in 1..{blocks.NUM_BLOCKS}, got {args.block}")
+    if args.run == "none":
+        out = Path(args.out or evaluate.RESULTS / "figures")
+        out.mkdir(parents=True, exist_ok=True)
+        print(fig2(out / "fig2_ce_vs_wce.png"))
+        return 0
+    try:
+        run_dir = train.resolve_run(args.run)
+        env, nets, params, run_dir = evaluate.load(str(run_dir))
+    except Exception as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    out = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
+    out.mkdir(parents=True, exist_ok=True)
+    critic0 = jax.tree_util.tree_map(lambda x: x[0], params["critic"])
+    info = {"fig1": fig1(env, nets, critic0, out / "fig1_q_map.png", args.block),
+            "fig2": fig2(out / "fig2_ce_vs_wce.png"),
+            "curves": training_curves(run_dir, out / "training_curves.png")}
+    (out / "figures.json").write_text(json.dumps(info, indent=2))
+    print(f"wrote {out}/fig1_q_map.png, fig2_ce_vs_wce.png, training_curves.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

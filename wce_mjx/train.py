@@ -1,0 +1,340 @@
+"""`python -m wce_mjx.train` (`make train`): DDPG for all seeds in one program, then SL.
+
+A run folder `experiments/runs/<name>/` holds:
+  config.json        the resolved TrainConfig (resume reads it back)
+  metrics.jsonl      one line per chunk and seed: losses, Q, exploration success, eps, sigma, beta
+  tb/                TensorBoard scalars (one writer per phase and seed)
+  checkpoints/ddpg/  Orbax checkpoints of the whole DDPG state (every checkpoint_every, at the
+  checkpoints/sl/    end, on Ctrl-C); written atomically, so `kill -9` never leaves a bad one
+  summary.json       written at the end: iterations, wall-clock per phase, final metrics
+
+The host loop only draws the progress bar, logs and saves: each chunk of `chunk` iterations is
+one compiled call (`jit(vmap(lax.scan(...)))` over seeds). A resumed run continues from the
+newest checkpoint and ends with the same parameters as a run never stopped (same seeds,
+same device), because the whole state, PRNG keys and replay included, is checkpointed at
+chunk boundaries and every chunk is the same compiled function.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import checkpoints, cli
+from wce_mjx.config import ConfigError, DDPGConfig, EnvConfig, SLConfig, TrainConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "experiments" / "runs"
+
+
+def _smoke() -> TrainConfig:
+    """Small images and batches: the whole pipeline on a laptop CPU in a few minutes."""
+    from wce_mjx.config import CameraConfig
+
+    return TrainConfig(
+        preset="smoke", seeds=1, chunk=32, checkpoint_every=64,
+        env=EnvConfig(camera=CameraConfig(image_size=32)),
+        ddpg=DDPGConfig(iterations=128, batch_size=32, buffer_size=128, prefill=32, num_envs=8,
+                        per_beta_iters=64, eps_iters=64, sigma_iters=64),
+        sl=SLConfig(iterations=64, batch_size=32))
+
+
+PRESETS: dict[str, Callable[[], TrainConfig]] = {"paper": TrainConfig, "smoke": _smoke}
+
+
+# ----------------------------------------------------------------------------- building
+
+
+@dataclasses.dataclass
+class Phase:
+    """One training phase (DDPG or SL) as compiled, seed-vmapped pieces."""
+
+    name: str
+    iterations: int
+    init: Callable[[jax.Array], Any]  # keys [S, 2] -> state (leading seed axis)
+    chunk: Callable[[Any], tuple[Any, dict[str, jax.Array]]]  # state -> (state, metrics)
+    loss_keys: tuple[str, ...]
+
+
+def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
+    """Env, networks and the phases of a run (nothing is compiled here)."""
+    from wce_mjx import ddpg, sl
+    from wce_mjx.env import GraspEnv
+    from wce_mjx.networks import make_networks
+    from wce_mjx.tasks import GraspTask
+
+    env = GraspEnv(cfg.env)
+    task = GraspTask(env)
+    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
+    trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
+    rounds = cfg.chunk // cfg.ddpg.num_envs
+    phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
+                    jax.jit(jax.vmap(lambda s: trainer.chunk(s, rounds)), donate_argnums=0),
+                    ("critic_loss", "actor_loss"))]
+    if cfg.train_sl:
+        sl_trainer = sl.make_sl_trainer(cfg.sl, nets, env)
+        phases.append(Phase("sl", cfg.sl.iterations, jax.jit(jax.vmap(sl_trainer.init)),
+                            jax.jit(jax.vmap(lambda s: sl_trainer.chunk(s, cfg.chunk)),
+                                    donate_argnums=0), ("sl_loss",)))
+    return env, nets, phases
+
+
+def seed_keys(cfg: TrainConfig, phase: str) -> jax.Array:
+    """Keys [S, 2]: seed s of an S-seed run gets the key a 1-seed run with seed s gets."""
+    salt = {"ddpg": 0, "sl": 1}[phase]
+    return jnp.stack([jax.random.fold_in(jax.random.PRNGKey(cfg.seed + i), salt)
+                      for i in range(cfg.seeds)])
+
+
+# ----------------------------------------------------------------------------- run folder
+
+
+class Logger:
+    """metrics.jsonl + TensorBoard. On resume, drops lines past the restored iteration."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = run_dir
+        self.path = run_dir / "metrics.jsonl"
+        self._tb: dict[str, Any] = {}
+
+    def truncate(self, phase: str, iteration: int) -> None:
+        if not self.path.exists():
+            return
+        keep = []
+        for line in self.path.read_text().splitlines():
+            rec = json.loads(line)
+            if rec["phase"] != phase or rec["iteration"] <= iteration:
+                keep.append(line)
+        self.path.write_text("".join(k + "\n" for k in keep))
+
+    def writer(self, phase: str, seed: int, purge_step: int | None = None):
+        from tensorboardX import SummaryWriter
+
+        name = f"{phase}_seed{seed}"
+        if name not in self._tb:
+            self._tb[name] = SummaryWriter(str(self.run_dir / "tb" / name), purge_step=purge_step)
+        return self._tb[name]
+
+    def log(self, phase: str, iteration: int, seeds: list[int],
+            metrics: dict[str, np.ndarray]) -> None:
+        with self.path.open("a") as f:
+            for i, s in enumerate(seeds):
+                rec = {"phase": phase, "iteration": iteration, "seed": s,
+                       **{k: float(v[i]) for k, v in metrics.items()}}
+                f.write(json.dumps(rec) + "\n")
+                w = self.writer(phase, s)
+                for k, v in metrics.items():
+                    w.add_scalar(f"{phase}/{k}", float(v[i]), iteration)
+
+    def close(self) -> None:
+        for w in self._tb.values():
+            w.close()
+
+
+class _Interrupt:
+    """Ctrl-C sets a flag; the loop saves at the next chunk boundary. A second Ctrl-C aborts."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __enter__(self):
+        self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, *_):
+        if self.requested:
+            signal.signal(signal.SIGINT, self._old)
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nCtrl-C: finishing the current chunk and saving a checkpoint "
+              "(Ctrl-C again to abort without saving)", file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self._old)
+        return False
+
+
+class NaNLoss(RuntimeError):
+    pass
+
+
+def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
+              interrupt: _Interrupt, max_chunks: int | None = None) -> tuple[Any, dict]:
+    """Train one phase to completion (or until interrupted) -> (state, summary)."""
+    from tqdm import tqdm
+
+    ckpt_dir = run_dir / "checkpoints" / phase.name
+    keys = seed_keys(cfg, phase.name)
+    seeds = [cfg.seed + i for i in range(cfg.seeds)]
+    abstract = jax.eval_shape(phase.init, keys)
+    if checkpoints.latest_step(ckpt_dir) is not None:
+        it, state = checkpoints.restore(ckpt_dir, abstract)
+        logger.truncate(phase.name, it)
+        for s in seeds:
+            logger.writer(phase.name, s, purge_step=it + 1)
+        print(f"[{phase.name}] resumed from {ckpt_dir / str(it)} at iteration {it}")
+    else:
+        it = 0
+        t0 = time.time()
+        state = phase.init(keys)
+        jax.block_until_ready(state)
+        print(f"[{phase.name}] initialised {cfg.seeds} seed(s) in {time.time() - t0:.1f} s")
+    summary: dict[str, Any] = {"start_iteration": it}
+    t_start, chunks, last = time.time(), 0, {}
+    bar = tqdm(total=phase.iterations, initial=it, desc=phase.name, unit="it", dynamic_ncols=True,
+               disable=None)
+    while it < phase.iterations:
+        state, metrics = phase.chunk(state)
+        metrics = {k: np.asarray(v).mean(axis=1) for k, v in metrics.items()}  # [S]
+        it += cfg.chunk
+        chunks += 1
+        bad = [k for k in phase.loss_keys if not np.all(np.isfinite(metrics[k]))]
+        if bad:
+            good = checkpoints.latest_step(ckpt_dir)
+            bad_seeds = [s for s, v in zip(seeds, metrics[bad[0]], strict=True)
+                         if not np.isfinite(v)]
+            raise NaNLoss(f"[{phase.name}] non-finite {', '.join(bad)} at iteration {it} "
+                          f"(seeds {bad_seeds}); stopped. Last good checkpoint: "
+                          f"{ckpt_dir / str(good) if good is not None else 'none'}")
+        logger.log(phase.name, it, seeds, metrics)
+        last = {k: [float(x) for x in v] for k, v in metrics.items()}
+        bar.update(cfg.chunk)
+        bar.set_postfix({k: f"{np.mean(v):.3g}" for k, v in list(metrics.items())[:4]})
+        stop = interrupt.requested or (max_chunks is not None and chunks >= max_chunks)
+        if it % cfg.checkpoint_every == 0 or it >= phase.iterations or interrupt.requested:
+            checkpoints.save(ckpt_dir, it, state)
+        if stop:
+            break
+    bar.close()
+    summary.update(iteration=it, wall_s=time.time() - t_start, final_metrics=last)
+    return state, summary
+
+
+def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None) -> dict:
+    """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary."""
+    cfg.validate()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.exists():
+        cfg_path.write_text(json.dumps(cli.to_dict(cfg), indent=2))
+    _, _, phases = build(cfg)
+    logger = Logger(run_dir)
+    summary: dict[str, Any] = {"run": str(run_dir), "preset": cfg.preset, "seeds": cfg.seeds,
+                               "devices": [str(d) for d in jax.devices()], "phases": {}}
+    try:
+        with _Interrupt() as interrupt:
+            for phase in phases:
+                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks)
+                summary["phases"][phase.name] = s
+                if interrupt.requested or s["iteration"] < phase.iterations:
+                    summary["stopped"] = True
+                    return summary
+    finally:
+        logger.close()
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def load_config(run_dir: Path) -> TrainConfig:
+    path = run_dir / "config.json"
+    if not path.exists():
+        raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
+    return cli.from_dict(TrainConfig, json.loads(path.read_text()))
+
+
+def resolve_run(name: str) -> Path:
+    """A run folder from a name under experiments/runs/, a path, or 'latest'."""
+    if name == "latest":
+        runs = sorted((p for p in RUNS.glob("*") if (p / "config.json").exists()),
+                      key=lambda p: p.stat().st_mtime)
+        if not runs:
+            raise ConfigError(f"no runs under {RUNS}")
+        return runs[-1]
+    p = Path(name)
+    for cand in (p, RUNS / name):
+        if (cand / "config.json").exists():
+            return cand
+    raise ConfigError(f"run folder {name!r} not found (looked in . and {RUNS})")
+
+
+def load_params(run_dir: Path) -> dict[str, Any]:
+    """Trained parameters of a finished run (leading seed axis): {'actor', 'critic', 'sl'}."""
+    cfg = load_config(run_dir)
+    _, nets, phases = build(cfg)
+    out: dict[str, Any] = {"config": cfg, "nets": nets}
+    for phase in phases:
+        abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
+        step, state = checkpoints.restore(run_dir / "checkpoints" / phase.name, abstract)
+        if step < phase.iterations:
+            print(f"warning: {phase.name} checkpoint is at iteration {step} of "
+                  f"{phase.iterations} (run not finished)", file=sys.stderr)
+        if phase.name == "ddpg":
+            out["actor"], out["critic"] = state.agent.actor, state.agent.critic
+        else:
+            out["sl"] = state.params
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m wce_mjx.train",
+        description="Train DDPG (all seeds in one vmapped program) and the SL baseline on the "
+                    "grasping world. Any config field can be overridden, e.g. "
+                    "--ddpg.batch_size 64 --env.camera.image_size 64.")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                        help="starting values: 'paper' (the paper's settings, default) or "
+                             "'smoke' (32x32 images, small batches, 128 iterations: a CPU in a "
+                             "few minutes)")
+    parser.add_argument("--resume", metavar="RUN",
+                        help="continue a stopped run (folder name under experiments/runs/, a "
+                             "path, or 'latest'); takes its config from the run folder")
+    parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
+    cli.add_config_args(parser, TrainConfig, skip=("preset",))
+    args = parser.parse_args(argv)
+    try:
+        given = cli.overrides(args, TrainConfig)
+        if args.resume:
+            if given:
+                raise ConfigError(f"--resume takes the run's own config; do not also pass "
+                                  f"{', '.join('--' + k for k in given)}")
+            run_dir = resolve_run(args.resume)
+            cfg = load_config(run_dir)
+        else:
+            cfg = cli.apply(PRESETS[args.preset](), given)
+            name = cfg.run_name or f"{cfg.preset}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+            run_dir = RUNS / name
+            if (run_dir / "config.json").exists():
+                raise ConfigError(f"run_name: {run_dir} already exists; use --resume {name}")
+        cfg.validate()
+    except ConfigError as e:
+        parser.error(str(e))
+    print(f"run folder: {run_dir}")
+    try:
+        summary = train(cfg, run_dir, args.max_chunks)
+    except (checkpoints.CheckpointError, NaNLoss) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    if summary.get("stopped"):
+        print(f"stopped; continue with: python -m wce_mjx.train --resume {run_dir}")
+        return 130
+    for name, s in summary["phases"].items():
+        fm = {k: f"{np.mean(v):.4g}" for k, v in s["final_metrics"].items()}
+        print(f"[{name}] {s['iteration']} iterations in {s['wall_s']:.1f} s; final {fm}")
+    print(f"done: {run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
