@@ -67,8 +67,8 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: tuple[str,
         if name in skip:
             continue
         group.add_argument(f"--{name}", dest=name, type=_parser_for(tp, name), default=None,
-                           metavar=typing.get_origin(tp) and "A,B,..." or getattr(
-                               tp, "__name__", "V").upper(),
+                           metavar="A,B,..." if typing.get_origin(tp) is tuple
+                           else tp.__name__.upper(),
                            help=f"default {_fmt(default)}")
 
 
@@ -82,9 +82,10 @@ def replace_path(cfg: Any, path: str, value: Any) -> Any:
     return dataclasses.replace(cfg, **{head: value})
 
 
-def overrides(args: argparse.Namespace, cls: type) -> dict[str, Any]:
-    """The config flags the user actually gave, by dotted name."""
-    names = {n for n, _, _ in _fields(cls)}
+def overrides(args: argparse.Namespace, cls: type, skip: tuple[str, ...] = ()
+              ) -> dict[str, Any]:
+    """The config flags the user actually gave, by dotted name (except `skip`)."""
+    names = {n for n, _, _ in _fields(cls)} - set(skip)
     return {k: v for k, v in vars(args).items() if k in names and v is not None}
 
 

@@ -218,6 +218,10 @@ class TrainConfig:
 
     def validate(self, prefix: str = "") -> None:
         p = (prefix + ".") if prefix else ""
+        self.env.validate(f"{p}env")
+        self.net.validate(f"{p}net")
+        self.ddpg.validate(f"{p}ddpg")
+        self.sl.validate(f"{p}sl")
         _check(self.seeds >= 1, f"{p}seeds", f"must be >= 1, got {self.seeds}")
         _check(self.seed >= 0, f"{p}seed", f"must be >= 0, got {self.seed}")
         _check(self.chunk >= 1, f"{p}chunk", f"must be >= 1, got {self.chunk}")
@@ -230,7 +234,22 @@ class TrainConfig:
                f"must be a positive multiple of chunk ({self.chunk}), got {self.checkpoint_every}")
         _check(self.sl.iterations % self.chunk == 0, f"{p}sl.iterations",
                f"must be a multiple of chunk ({self.chunk}), got {self.sl.iterations}")
-        self.env.validate(f"{p}env")
-        self.net.validate(f"{p}net")
-        self.ddpg.validate(f"{p}ddpg")
-        self.sl.validate(f"{p}sl")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """`python -m wce_mjx.evaluate` / `wce_mjx.ablate`: episodes per block, placements, search."""
+
+    episodes: int = 100  # per block (paper: 100)
+    placement_seed: int = 2024  # block placements: the same for every approach and seed
+    search_seed: int = 7  # search noise: the same for every approach and seed
+    search_chunk: int = 2048  # states per search call (bounds device memory)
+    grasp_chunk: int = 16_384  # worlds per grasp call
+    search: SearchConfig = SearchConfig()  # R, N, M, sigma^2, T shared by CE / DDPG-CE / WCE
+
+    def validate(self, prefix: str = "") -> None:
+        p = (prefix + ".") if prefix else ""
+        _check(self.episodes >= 1, f"{p}episodes", f"must be >= 1, got {self.episodes}")
+        _check(self.search_chunk >= 1, f"{p}search_chunk", "must be >= 1")
+        _check(self.grasp_chunk >= 1, f"{p}grasp_chunk", "must be >= 1")
+        self.search.validate(f"{p}search")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import functools
 import json
 import signal
 import sys
@@ -68,8 +69,10 @@ class Phase:
     loss_keys: tuple[str, ...]
 
 
+@functools.lru_cache(maxsize=8)
 def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
-    """Env, networks and the phases of a run (nothing is compiled here)."""
+    """Env, networks and the phases of a run (nothing is compiled here; cached per config, so
+    a resumed run in the same process reuses the compiled chunks)."""
     from wce_mjx import ddpg, sl
     from wce_mjx.env import GraspEnv
     from wce_mjx.networks import make_networks
@@ -304,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     cli.add_config_args(parser, TrainConfig, skip=("preset",))
     args = parser.parse_args(argv)
     try:
-        given = cli.overrides(args, TrainConfig)
+        given = cli.overrides(args, TrainConfig, skip=("preset",))
         if args.resume:
             if given:
                 raise ConfigError(f"--resume takes the run's own config; do not also pass "

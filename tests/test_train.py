@@ -1,0 +1,187 @@
+"""The training CLI: presets, resume equivalence, Ctrl-C/NaN handling, bad input."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wce_mjx import checkpoints, train
+from wce_mjx.config import ConfigError, DDPGConfig, TrainConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny_cfg(**kw) -> TrainConfig:
+    """The smoke preset, shortened further for tests."""
+    cfg = train.PRESETS["smoke"]()
+    cfg = dataclasses.replace(cfg, chunk=16, checkpoint_every=32,
+                              ddpg=dataclasses.replace(cfg.ddpg, iterations=64),
+                              sl=dataclasses.replace(cfg.sl, iterations=32))
+    return dataclasses.replace(cfg, **kw)
+
+
+def _leaves(tree):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """A whole tiny run, trained without interruption (shared by evaluate/ablate tests)."""
+    run_dir = tmp_path_factory.mktemp("runs") / "straight"
+    summary = train.train(tiny_cfg(), run_dir)
+    assert not summary.get("stopped")
+    return run_dir
+
+
+def test_run_folder_contents(finished_run):
+    for name in ("config.json", "metrics.jsonl", "summary.json"):
+        assert (finished_run / name).exists(), name
+    assert checkpoints.latest_step(finished_run / "checkpoints" / "ddpg") == 64
+    assert checkpoints.latest_step(finished_run / "checkpoints" / "sl") == 32
+    recs = [json.loads(x) for x in (finished_run / "metrics.jsonl").read_text().splitlines()]
+    ddpg_recs = [r for r in recs if r["phase"] == "ddpg"]
+    assert [r["iteration"] for r in ddpg_recs] == [16, 32, 48, 64]
+    for key in ("critic_loss", "actor_loss", "q_mean", "explore_reward", "eps", "sigma", "beta"):
+        assert key in ddpg_recs[0]
+    assert any((finished_run / "tb").rglob("events.out.tfevents.*"))
+    cfg = train.load_config(finished_run)
+    assert cfg == tiny_cfg()
+
+
+def test_resume_equals_uninterrupted(finished_run, tmp_path):
+    run_dir = tmp_path / "stopped"
+    # stop after 3 chunks (iteration 48) without saving, as a kill would: the newest
+    # checkpoint is at 32, so the resumed run redoes chunk 3 and its log lines
+    first = train.train(tiny_cfg(), run_dir, max_chunks=3)
+    assert first.get("stopped")
+    assert checkpoints.latest_step(run_dir / "checkpoints" / "ddpg") == 32
+    train.train(train.load_config(run_dir), run_dir)
+    a, b = train.load_params(finished_run), train.load_params(run_dir)
+    for k in ("actor", "critic", "sl"):
+        for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
+            np.testing.assert_array_equal(x, y)
+    iters = [json.loads(x)["iteration"] for x in (run_dir / "metrics.jsonl").read_text()
+             .splitlines() if json.loads(x)["phase"] == "ddpg"]
+    assert iters == [16, 32, 48, 64]  # no duplicated lines after the resume
+
+
+def test_seed_keys_match_single_seed_runs():
+    many = train.seed_keys(tiny_cfg(seed=3, seeds=3), "ddpg")
+    for i in range(3):
+        one = train.seed_keys(tiny_cfg(seed=3 + i, seeds=1), "ddpg")
+        np.testing.assert_array_equal(np.asarray(many[i]), np.asarray(one[0]))
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
+    calls = {"n": 0}
+
+    def init(keys):
+        return {"w": jnp.zeros((keys.shape[0], 2))}
+
+    def chunk(state):
+        calls["n"] += 1
+        loss = jnp.full((state["w"].shape[0], 1), np.nan if calls["n"] == 3 else 1.0)
+        return {"w": state["w"] + 1}, {"critic_loss": loss}
+
+    phase = train.Phase("ddpg", 64, init, chunk, ("critic_loss",))
+    cfg = tiny_cfg()
+    logger = train.Logger(tmp_path)
+    with pytest.raises(train.NaNLoss, match="critic_loss at iteration 48"):
+        train.run_phase(phase, cfg, tmp_path, logger, train._Interrupt())
+    ck = tmp_path / "checkpoints" / "ddpg"
+    assert checkpoints.latest_step(ck) == 32
+    _, state = checkpoints.restore(ck, jax.eval_shape(init, train.seed_keys(cfg, "ddpg")))
+    np.testing.assert_array_equal(np.asarray(state["w"]), 2.0)
+
+
+def _main_error(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        train.main(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--ddpg.batch_size", "2048"], "ddpg.batch_size"),
+    (["--ddpg.actor_lr", "0"], "ddpg.actor_lr"),
+    (["--ddpg.buffer_size", "-1"], "ddpg.buffer_size"),
+    (["--ddpg.num_envs", "0"], "ddpg.num_envs"),
+    (["--env.camera.image_size", "0"], "env.camera.image_size"),
+    (["--seeds", "0"], "seeds"),
+    (["--chunk", "333"], "chunk"),
+    (["--preset", "nope"], "preset"),
+    (["--ddpg.no_such_field", "1"], "ddpg.no_such_field"),
+    (["--ddpg.iterations", "ten"], "ddpg.iterations"),
+    (["--resume", "does-not-exist"], "does-not-exist"),
+])
+def test_bad_input_rejected_before_compile(capsys, argv, needle):
+    err = _main_error(capsys, argv)
+    assert needle in err, err
+
+
+def test_resume_rejects_overrides_and_corrupt_checkpoints(finished_run, tmp_path, capsys):
+    err = _main_error(capsys, ["--resume", str(finished_run), "--seeds", "2"])
+    assert "--seeds" in err
+    broken = tmp_path / "broken"
+    import shutil
+
+    shutil.copytree(finished_run, broken)
+    (broken / "summary.json").unlink()
+    for f in (broken / "checkpoints" / "ddpg" / "64").rglob("*"):
+        if f.is_file() and f.stat().st_size > 1000:
+            f.write_bytes(b"\0" * 16)
+    rc = train.main(["--resume", str(broken)])
+    assert rc == 1
+    assert "corrupt" in capsys.readouterr().err
+
+
+def test_help_lists_fields_with_defaults(capsys):
+    with pytest.raises(SystemExit):
+        train.main(["--help"])
+    out = capsys.readouterr().out
+    for flag in ("--ddpg.batch_size", "--env.camera.image_size", "--net.hidden", "--seeds",
+                 "--resume", "--preset"):
+        assert flag in out, flag
+    assert "default 256" in out
+
+
+@pytest.mark.slow
+def test_kill_minus_9_then_resume_matches(finished_run, tmp_path):
+    """A real `kill -9` of `python -m wce_mjx.train` mid-run, then --resume."""
+    run_dir = tmp_path / "killed"
+    cfg = tiny_cfg()
+    args = [sys.executable, "-m", "wce_mjx.train", "--preset", "smoke", "--run_name", "x",
+            "--chunk", "16", "--checkpoint_every", "32", "--ddpg.iterations", "64",
+            "--sl.iterations", "32"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # run in a copy of the runs folder: point RUNS at tmp via a path-style run name
+    args[args.index("x")] = str(run_dir)
+    proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    ck = run_dir / "checkpoints" / "ddpg"
+    deadline = time.time() + 600
+    while checkpoints.latest_step(ck) is None and time.time() < deadline:
+        time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert train.load_config(run_dir) == dataclasses.replace(cfg, run_name=str(run_dir))
+    rc = subprocess.run([*args[:3], "--resume", str(run_dir)], cwd=ROOT, env=env).returncode
+    assert rc == 0
+    a, b = train.load_params(finished_run), train.load_params(run_dir)
+    for k in ("actor", "critic", "sl"):
+        for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_config_validation_messages():
+    with pytest.raises(ConfigError, match="ddpg.prefill"):
+        TrainConfig(ddpg=DDPGConfig(prefill=2000)).validate()

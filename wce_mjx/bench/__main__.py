@@ -1,0 +1,64 @@
+"""`python -m wce_mjx.bench` (`make bench`): run benchmarks, save JSON, rebuild BENCHMARKS.md.
+
+    python -m wce_mjx.bench                 # every benchmark, full size (meant for one GPU)
+    python -m wce_mjx.bench --quick         # small sizes: a smoke test of the benchmarks on a CPU
+    python -m wce_mjx.bench world camera    # a subset
+    python -m wce_mjx.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
+
+Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
+commit; BENCHMARKS.md's generated section is rebuilt from every JSON file there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from wce_mjx.bench import report
+
+NAMES = ("world", "camera", "search", "train")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m wce_mjx.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("names", nargs="*", choices=[*NAMES, []], default=[],
+                        help=f"benchmarks to run (default: all of {', '.join(NAMES)})")
+    parser.add_argument("--quick", action="store_true",
+                        help="small sizes (CPU smoke test); results go to --out")
+    parser.add_argument("--out", default=None,
+                        help="folder for the JSON results (default experiments/results/bench; "
+                             "with --quick, experiments/results/bench-quick)")
+    parser.add_argument("--markdown", action="store_true",
+                        help="only rebuild BENCHMARKS.md from the saved JSON")
+    args = parser.parse_args(argv)
+    if args.markdown:
+        report.render_markdown()
+        print("rebuilt BENCHMARKS.md")
+        return 0
+    out = Path(args.out) if args.out else (
+        report.DEFAULT_OUT.parent / "bench-quick" if args.quick else report.DEFAULT_OUT)
+    failed = []
+    for name in args.names or NAMES:
+        t0 = time.time()
+        print(f"== bench {name} ({'quick' if args.quick else 'full'}) -> {out}", flush=True)
+        try:
+            importlib.import_module(f"wce_mjx.bench.{name}").run(args.quick, out)
+        except Exception:  # one failing benchmark must not lose the others' results
+            traceback.print_exc()
+            failed.append(name)
+        print(f"== bench {name} done in {time.time() - t0:.1f} s", flush=True)
+    if out.resolve() == report.DEFAULT_OUT.resolve():
+        report.render_markdown()
+    if failed:
+        print(f"failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
