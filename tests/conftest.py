@@ -1,5 +1,31 @@
-"""Shared test settings: CPU, small images. Tests marked `slow` run with `make test-slow`."""
+"""Shared test settings and fixtures: CPU, small images. `slow` tests run with `make test-slow`."""
 
+import dataclasses
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import pytest  # noqa: E402
+
+from wce_mjx import train  # noqa: E402
+from wce_mjx.config import TrainConfig  # noqa: E402
+
+
+def tiny_cfg(**kw) -> TrainConfig:
+    """The smoke preset, shortened further for tests."""
+    cfg = train.PRESETS["smoke"]()
+    cfg = dataclasses.replace(cfg, chunk=16, checkpoint_every=32,
+                              ddpg=dataclasses.replace(cfg.ddpg, iterations=64),
+                              sl=dataclasses.replace(cfg.sl, iterations=32))
+    return dataclasses.replace(cfg, **kw)
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """A whole tiny run, trained without interruption (shared by evaluate/ablate tests)."""
+    run_dir = tmp_path_factory.mktemp("runs") / "straight"
+    summary = train.train(tiny_cfg(), run_dir)
+    assert not summary.get("stopped")
+    return run_dir
+
+

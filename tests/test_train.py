@@ -17,29 +17,13 @@ import pytest
 from wce_mjx import checkpoints, train
 from wce_mjx.config import ConfigError, DDPGConfig, TrainConfig
 
+from .conftest import tiny_cfg
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def tiny_cfg(**kw) -> TrainConfig:
-    """The smoke preset, shortened further for tests."""
-    cfg = train.PRESETS["smoke"]()
-    cfg = dataclasses.replace(cfg, chunk=16, checkpoint_every=32,
-                              ddpg=dataclasses.replace(cfg.ddpg, iterations=64),
-                              sl=dataclasses.replace(cfg.sl, iterations=32))
-    return dataclasses.replace(cfg, **kw)
 
 
 def _leaves(tree):
     return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
-
-
-@pytest.fixture(scope="session")
-def finished_run(tmp_path_factory):
-    """A whole tiny run, trained without interruption (shared by evaluate/ablate tests)."""
-    run_dir = tmp_path_factory.mktemp("runs") / "straight"
-    summary = train.train(tiny_cfg(), run_dir)
-    assert not summary.get("stopped")
-    return run_dir
 
 
 def test_run_folder_contents(finished_run):

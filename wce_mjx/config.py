@@ -33,8 +33,10 @@ class CameraConfig:
     def validate(self, prefix: str = "camera") -> None:
         _check(self.image_size >= 8, f"{prefix}.image_size", f"must be >= 8, got {self.image_size}")
         _check(self.height > 0.2, f"{prefix}.height", f"must be > 0.2 m, got {self.height}")
-        _check(0 < self.fovy_deg < 170, f"{prefix}.fovy_deg", f"must be in (0, 170), got {self.fovy_deg}")
-        _check(self.depth_range > 0, f"{prefix}.depth_range", f"must be > 0, got {self.depth_range}")
+        _check(0 < self.fovy_deg < 170, f"{prefix}.fovy_deg",
+               f"must be in (0, 170), got {self.fovy_deg}")
+        _check(self.depth_range > 0, f"{prefix}.depth_range",
+               f"must be > 0, got {self.depth_range}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,7 +66,8 @@ class EnvConfig:
         for name in ("t_descend", "t_close", "t_lift", "t_hold"):
             v = getattr(self, name)
             _check(v > 0 and v >= self.dt, f"{prefix}.{name}", f"must be >= dt > 0, got {v}")
-        _check(self.lift_height > 0, f"{prefix}.lift_height", f"must be > 0, got {self.lift_height}")
+        _check(self.lift_height > 0, f"{prefix}.lift_height",
+               f"must be > 0, got {self.lift_height}")
         _check(0 < self.success_rise <= self.lift_height, f"{prefix}.success_rise",
                f"must be in (0, lift_height={self.lift_height}], got {self.success_rise}")
         _check(self.grip_force > 0, f"{prefix}.grip_force", f"must be > 0, got {self.grip_force}")

@@ -1,0 +1,148 @@
+"""Grasp episodes per second: the MJX batch (jit(vmap(env.grasp))) vs native MuJoCo.
+
+Native: `mujoco.rollout.rollout` on all CPU threads, the same model (block 3, I3, the
+representative block: MJX always simulates 6 cube geoms, so its cost does not depend on the
+block), the same initial states and the same open-loop controls (env.native_inputs).
+Episodes: I3 at uniform random poses, gripped at its centre across the 5 cm side (the grasp
+moved with the block), so every episode closes on and lifts the block. One more MJX row
+("mixed") runs random predefined grasps of all 18 blocks through the same compiled executable
+(no recompile; its compile_s reads 0).
+
+Timing: compile (lower + compile) is reported separately; throughput is the median of REPS
+steady-state calls after a warm-up, each ended by block_until_ready.
+Rows: impl, batch, episodes_per_s, steps_per_s, compile_s, block, plus success (fraction of
+episodes scored 1), nstep, threads (native) and speedup (MJX over the native row).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from wce_mjx import blocks
+from wce_mjx import env as E
+from wce_mjx.bench.report import DEFAULT_OUT, record
+
+BLOCK = 3  # I3
+REPS = 3
+
+
+def _i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    h = env.config.workspace_half
+    pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
+                     rng.uniform(-np.pi, np.pi, n)], 1).astype(np.float32)
+    states = E.State(block_id=jnp.full((n,), BLOCK, jnp.int32), pose=jnp.asarray(pose))
+    g = E.grasp_to_world(jnp.zeros((n, 3)), jnp.asarray(pose))
+    return states, E.pose_to_action(g)
+
+
+def _mixed_batch(env: E.GraspEnv, n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    ids, gs = blocks.all_grasps()
+    k = rng.integers(0, len(ids), n)
+    h = 0.8 * env.config.workspace_half
+    pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
+                     rng.uniform(-np.pi, np.pi, n)], 1).astype(np.float32)
+    states = E.State(block_id=jnp.asarray(ids[k]), pose=jnp.asarray(pose))
+    return states, E.pose_to_action(E.grasp_to_world(jnp.asarray(gs[k]), jnp.asarray(pose)))
+
+
+def _time(fn, reps: int = REPS) -> float:
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None) -> dict:
+    """One MJX row; `compiled` (from an earlier row of the same batch size) skips the compile
+    (compile_s is then reported as 0: the same executable serves every block mix)."""
+    states, actions = (_mixed_batch if mixed else _i3_batch)(env, n)
+    compile_s = 0.0
+    if compiled is None:
+        t = time.perf_counter()
+        compiled = jax.jit(jax.vmap(env.grasp)).lower(states, actions).compile()
+        compile_s = time.perf_counter() - t
+    reward, _ = jax.block_until_ready(compiled(states, actions))  # warm-up
+    dt = _time(lambda: jax.block_until_ready(compiled(states, actions)))
+    row = dict(impl="mjx", batch=n, episodes_per_s=n / dt, steps_per_s=n * env.n_steps / dt,
+               compile_s=compile_s, block="mixed" if mixed else f"{BLOCK} I3",
+               success=float(np.mean(np.asarray(reward))), nstep=env.n_steps)
+    return row, compiled
+
+
+def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
+    threads = threads or os.cpu_count() or 1
+    states, actions = _i3_batch(env, n)
+    m = env.mj_model_for_block(BLOCK)
+    d = mujoco.MjData(m)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x0 = np.zeros((n, mujoco.mj_stateSize(m, spec)))
+    ctrl = np.zeros((n, env.n_steps, m.nu))
+    for i in range(n):
+        st = E.State(block_id=states.block_id[i], pose=states.pose[i])
+        qpos, c = env.native_inputs(st, np.asarray(actions[i]))
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = qpos
+        mujoco.mj_getState(m, d, x0[i], spec)
+        ctrl[i] = c
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+
+    def go():
+        return rollout.rollout(m, datas, x0, ctrl, nstep=env.n_steps)
+
+    t = time.perf_counter()
+    state, _ = go()  # warm-up (also creates the thread pool)
+    first = time.perf_counter() - t
+    dt = _time(go)
+    # block COM z (qpos[2]) is state[..., 1 + 2]: FULLPHYSICS starts with time
+    z = state[:, -1, 1 + 2]
+    com_h = float(blocks.tables().com_height[BLOCK - 1])
+    success = float(np.mean(z - com_h >= env.config.success_rise))
+    return dict(impl="mujoco.rollout", batch=n, episodes_per_s=n / dt,
+                steps_per_s=n * env.n_steps / dt, compile_s=0.0, block=f"{BLOCK} I3",
+                success=success, nstep=env.n_steps, threads=threads, first_call_s=first)
+
+
+def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict]:
+    """Measure and record `world.json`. quick: small batches (CPU smoke test, ~1 minute)."""
+    env = E.GraspEnv()
+    sizes = (16, 64) if quick else (256, 1024, 4096, 16384)
+    native_n = 64 if quick else 4096
+    rows = [bench_native(env, native_n)]
+    native = rows[0]["episodes_per_s"]
+    print(f"native rollout x{rows[0]['threads']} threads: {native:,.0f} episodes/s", flush=True)
+    compiled = None
+    for n in sizes:
+        r, compiled = bench_mjx(env, n)
+        r["speedup"] = r["episodes_per_s"] / native
+        rows.append(r)
+        print(f"mjx batch {n}: {r['episodes_per_s']:,.0f} episodes/s "
+              f"(compile {r['compile_s']:.1f} s, x{r['speedup']:.2f} native)", flush=True)
+    r, _ = bench_mjx(env, sizes[-1], mixed=True, compiled=compiled)
+    r["speedup"] = r["episodes_per_s"] / native
+    rows.append(r)
+    print(f"mjx mixed batch {sizes[-1]}: {r['episodes_per_s']:,.0f} episodes/s", flush=True)
+    record("world", rows, out)
+    return rows
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    a = ap.parse_args()
+    run(a.quick, a.out)

@@ -1,0 +1,524 @@
+"""The grasp world: one block on a table, a parallel-jaw gripper, one simulated grasp in MJX.
+
+Scene (one MJCF, `make_xml`)
+    Table: the plane z = 0 (half size 0.5 m). Block: a free body whose frame is the block's COM
+    frame (blocks.py), MAX_CUBES = 6 box geoms (one per cube; a block of n < 6 cubes hides the
+    other 6 - n as 2 mm boxes at cube 0's centre, where nothing can touch them), with the
+    block's mass and inertia given explicitly (from the trimesh mesh at 1000 kg/m^3).
+    Gripper: slide joints x, y, z and a hinge about z (position servos, kp 1e4 / kv 200 on
+    x, y, z, kp 50 / kv 5 on yaw, z force limited to -30..100 N), a palm and two fingers on
+    slide joints that close along the gripper's local y axis (position servos kp 1000, kv 20,
+    force limit EnvConfig.grip_force = 15 N each, armature 0.01). Open, the inner finger faces
+    are OPEN_HALF = 42.5 mm either side of the centre (8.5 cm opening). Fingers: 2.4 cm wide
+    (gripper x), 1 cm thick, 11 cm long; with the fingertips 1 cm above the table the palm's
+    underside is 12 cm up, clear of the 10 cm blocks. The gripper bodies are gravity
+    compensated. Gripper geoms are in geom group GRIPPER_GROUP = 3 (the camera excludes it).
+    Collision pairs (contype/conaffinity): the 6 cubes vs the table and the 2 fingers vs the
+    6 cubes, nothing else (18 pairs). Contact: condim 3, pyramidal cone, impratio 1, friction
+    1, solref 0.01 1, solimp 0.9 0.95 0.001; Newton solver, EnvConfig.solver_iterations /
+    ls_iterations, implicitfast, eulerdamp off, dt = EnvConfig.dt. EnvConfig.max_contact_points
+    > 0 adds MJX's `max_contact_points` custom numeric (the solver keeps only the deepest
+    contacts of the 72 candidates; C MuJoCo ignores it).
+
+Episode (`GraspEnv.grasp`), all simulated, nothing teleported
+    The gripper starts open at the grasp (x, y, yaw) with its fingertips Z_CLEAR = 1 cm above the
+    tallest block (10 cm); it descends to fingertips GRASP_TIP_Z = 1 cm above the table over
+    80% of t_descend (then settles), closes its fingers on a target ramped over 60% of t_close,
+    rises lift_height = 15 cm over t_lift and holds for t_hold. At the defaults that is
+    62 + 62 + 75 + 25 = 224 steps of 4 ms (`phase_steps` rounds each phase to whole steps).
+    A finger that lands on the block stays on top of it (its z servo pushes down with at most
+    30 N) and the fingers close above the block, so such a grasp fails physically.
+
+Success: reward 1 iff the block's COM z at the end of the hold is at least
+    EnvConfig.success_rise (0.075 m) above its resting COM height, the final state is finite
+    (no NaN/inf in qpos, qvel) and the action is finite; else 0.
+
+One MJX model serves all 18 blocks: every model field that differs between the 18 blocks'
+compiled MjModels (geom_pos, geom_size, geom_rbound, geom_aabb, body_mass, body_inertia,
+body_iquat, body_subtreemass, body_invweight0, ...; found by comparison at construction, see
+`GraspEnv.block_fields`) is stacked into an [18, ...] table and gathered by block id inside
+`grasp` (`Model.tree_replace`), so `jax.jit(jax.vmap(env.grasp))` runs a batch that mixes
+blocks with one compile, and equals native MuJoCo on each block's own MjModel.
+
+Traced-value behaviour (cannot raise): a block id outside 1..18 is clipped into 1..18; an
+action outside [-1, 1] is clipped; a non-finite action is simulated as action 0 and scores 0
+with info["nan"] = True; a world whose simulation blows up scores 0 with info["nan"] = True
+(lift and tilt then read 0). Worlds of a batch are independent.
+
+qpos layout (nq = 13, nv = 12, nu = 6): qpos[0:3] block COM position (m), qpos[3:7] block
+quaternion (w, x, y, z), qpos[7:11] gripper x, y, z (of the palm centre), yaw, qpos[11:13]
+finger closing travel (0 = open, OPEN_HALF = touching the centre). ctrl = the targets of the
+same gripper joints (x, y, z, yaw, left finger, right finger).
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+from typing import Any
+
+import chex
+import flax.struct
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from wce_mjx import blocks, render
+from wce_mjx.config import ConfigError, EnvConfig
+
+DEFAULT_CONFIG = EnvConfig()
+
+# ----------------------------------------------------------------------------- geometry
+OPEN_HALF = 0.0425  # m, inner finger face to centre when open (8.5 cm opening)
+FINGER_T_HALF = 0.005  # m, finger half thickness (along the closing direction)
+FINGER_W_HALF = 0.012  # m, finger half width (gripper x)
+FINGER_H_HALF = 0.055  # m, finger half length (z)
+PALM_HALF = (0.02, 0.06, 0.01)  # m
+TIP_BELOW_BASE = PALM_HALF[2] + 2 * FINGER_H_HALF  # fingertip below the palm centre: 0.12 m
+GRASP_TIP_Z = 0.01  # m, fingertips above the table at grasp height
+Z_CLEAR = 0.01  # m, fingertips above the tallest block at the start
+MAX_BLOCK_HEIGHT = 2 * blocks.CUBE  # 0.10 m
+Z_LOW = GRASP_TIP_Z + TIP_BELOW_BASE  # gripper (palm centre) z at grasp height
+Z_HIGH = MAX_BLOCK_HEIGHT + Z_CLEAR + TIP_BELOW_BASE  # gripper z at the start
+GRIPPER_GROUP = 3  # geom group of palm and fingers (excluded by the camera)
+PALM_MASS, FINGER_MASS = 0.5, 0.05  # kg
+XY_KP, XY_KV, YAW_KP, YAW_KV, FINGER_KP, FINGER_KV = 1e4, 200.0, 50.0, 5.0, 1000.0, 20.0
+Z_FORCE = (-30.0, 100.0)  # N, z servo force range (down, up)
+XY_FORCE = 100.0  # N
+CLOSE_RAMP = 0.6  # fraction of t_close over which the finger target ramps closed
+DESCEND_RAMP = 0.8  # fraction of t_descend over which the gripper moves down
+
+# geom ids in the model
+TABLE_GEOM = 0
+CUBE_GEOMS = tuple(range(1, 1 + blocks.MAX_CUBES))
+PALM_GEOM = 1 + blocks.MAX_CUBES
+FINGER_GEOMS = (PALM_GEOM + 1, PALM_GEOM + 2)
+GRIPPER_GEOMS = (PALM_GEOM, *FINGER_GEOMS)
+NQ, NV, NU = 13, 12, 6
+QPOS_BLOCK = slice(0, 7)
+QPOS_GRIPPER = slice(7, 11)
+QPOS_FINGERS = slice(11, 13)
+
+
+def _f(v) -> str:
+    return " ".join(f"{float(x):.12g}" for x in np.atleast_1d(v))
+
+
+def make_xml(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> str:
+    """The MJCF of the scene with block `block_id` (1..18). See the module docstring."""
+    b = blocks.block(block_id)
+    moments, iquat = blocks.principal(b.inertia)  # float64, as blocks.tables() (float32)
+    cubes = []
+    for k in range(blocks.MAX_CUBES):
+        used = k < b.n_cubes
+        half = [blocks.CUBE / 2] * 3 if used else [blocks.HIDDEN_HALF] * 3
+        pos = b.cube_centres[k if used else 0]
+        cubes.append(
+            f'<geom name="cube{k}" type="box" size="{_f(half)}" '
+            f'pos="{_f(pos)}" contype="2" conaffinity="5" material="block"/>')
+    cubes_xml = "\n      ".join(cubes)
+    fz = -(PALM_HALF[2] + FINGER_H_HALF)
+    fy = OPEN_HALF + FINGER_T_HALF
+    fsize = _f([FINGER_W_HALF, FINGER_T_HALF, FINGER_H_HALF])
+    g = config.grip_force
+    custom = ""
+    if config.max_contact_points > 0:  # read by mjx.put_model (collision_driver), not by C
+        custom = (f'\n  <custom><numeric name="max_contact_points" '
+                  f'data="{config.max_contact_points}"/></custom>')
+    return f"""<mujoco model="wce_grasp">
+  <!-- block {block_id} ({b.name}) -->
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{config.dt}" integrator="implicitfast" cone="pyramidal" impratio="1"
+          solver="Newton" iterations="{config.solver_iterations}"
+          ls_iterations="{config.ls_iterations}">
+    <flag eulerdamp="disable"/>
+  </option>
+  <asset>
+    <material name="table" rgba="0.6 0.6 0.6 1"/>
+    <material name="block" rgba="0.85 0.25 0.2 1"/>
+    <material name="gripper" rgba="0.2 0.2 0.8 1"/>
+  </asset>
+  <default>
+    <geom condim="3" friction="1 0.005 0.0001" solref="0.01 1" solimp="0.9 0.95 0.001"/>
+  </default>
+  <worldbody>
+    <light pos="0 0 1.5" dir="0 0 -1"/>
+    <geom name="table" type="plane" size="0.5 0.5 0.01" contype="1" conaffinity="0"
+          material="table"/>
+    <body name="block" pos="0 0 0.025">
+      <freejoint name="block"/>
+      <inertial pos="0 0 0" mass="{b.mass:.12g}" quat="{_f(iquat)}"
+                diaginertia="{_f(moments)}"/>
+      {cubes_xml}
+    </body>
+    <body name="gripper" pos="0 0 0" gravcomp="1">
+      <joint name="gx" type="slide" axis="1 0 0"/>
+      <joint name="gy" type="slide" axis="0 1 0"/>
+      <joint name="gz" type="slide" axis="0 0 1"/>
+      <joint name="gyaw" type="hinge" axis="0 0 1"/>
+      <geom name="palm" type="box" size="{_f(PALM_HALF)}" contype="0" conaffinity="0"
+            mass="{PALM_MASS}" group="{GRIPPER_GROUP}" material="gripper"/>
+      <body name="finger_l" gravcomp="1">
+        <joint name="finger_l" type="slide" axis="0 -1 0" armature="0.01"/>
+        <geom name="finger_l" type="box" size="{fsize}" pos="0 {fy:.9g} {fz:.9g}" contype="4"
+              conaffinity="0" mass="{FINGER_MASS}" group="{GRIPPER_GROUP}" material="gripper"/>
+      </body>
+      <body name="finger_r" gravcomp="1">
+        <joint name="finger_r" type="slide" axis="0 1 0" armature="0.01"/>
+        <geom name="finger_r" type="box" size="{fsize}" pos="0 {-fy:.9g} {fz:.9g}" contype="4"
+              conaffinity="0" mass="{FINGER_MASS}" group="{GRIPPER_GROUP}" material="gripper"/>
+      </body>
+    </body>
+  </worldbody>{custom}
+  <actuator>
+    <position name="gx" joint="gx" kp="{XY_KP}" kv="{XY_KV}" forcerange="-{XY_FORCE} {XY_FORCE}"/>
+    <position name="gy" joint="gy" kp="{XY_KP}" kv="{XY_KV}" forcerange="-{XY_FORCE} {XY_FORCE}"/>
+    <position name="gz" joint="gz" kp="{XY_KP}" kv="{XY_KV}" forcerange="{_f(Z_FORCE)}"/>
+    <position name="gyaw" joint="gyaw" kp="{YAW_KP}" kv="{YAW_KV}"/>
+    <position name="finger_l" joint="finger_l" kp="{FINGER_KP}" kv="{FINGER_KV}"
+              forcerange="-{g} {g}"/>
+    <position name="finger_r" joint="finger_r" kp="{FINGER_KP}" kv="{FINGER_KV}"
+              forcerange="-{g} {g}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+@functools.lru_cache(maxsize=64)
+def _mj_model_cached(block_id: int, config: EnvConfig) -> mujoco.MjModel:
+    m = mujoco.MjModel.from_xml_string(make_xml(block_id, config))
+    assert (m.nq, m.nv, m.nu) == (NQ, NV, NU), (m.nq, m.nv, m.nu)
+    return m
+
+
+def mj_model_for_block(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> mujoco.MjModel:
+    """A fresh native MjModel of the scene with this block (1..18). ValueError otherwise."""
+    blocks.block(block_id)
+    config.validate()
+    return copy_model(_mj_model_cached(int(block_id), config))
+
+
+def copy_model(m: mujoco.MjModel) -> mujoco.MjModel:
+    """A deep copy of a native model (so callers cannot alter the cached ones)."""
+    return copy.deepcopy(m)
+
+
+# ----------------------------------------------------------------------------- actions
+def action_to_pose(a: jax.Array, cfg: EnvConfig = DEFAULT_CONFIG) -> jax.Array:
+    """Gripper pose f32[..., 3] (x m, y m, yaw rad) from an action f32[..., 3] in [-1, 1]^3:
+    x = a0 * workspace_half, y = a1 * workspace_half, yaw = a2 * pi / 2."""
+    a = jnp.asarray(a, jnp.float32)
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"action: last axis must have size 3, got shape {a.shape}")
+    scale = jnp.array([cfg.workspace_half, cfg.workspace_half, math.pi / 2], jnp.float32)
+    return a * scale
+
+
+def wrap_yaw(yaw: jax.Array) -> jax.Array:
+    """Angle (rad) wrapped into [-pi/2, pi/2) (the parallel gripper's half-turn symmetry)."""
+    return jnp.mod(yaw + math.pi / 2, math.pi) - math.pi / 2
+
+
+def pose_to_action(pose: jax.Array, cfg: EnvConfig = DEFAULT_CONFIG) -> jax.Array:
+    """Action f32[..., 3] from a gripper pose f32[..., 3] (x, y, yaw); the yaw is first wrapped
+    into [-pi/2, pi/2) (so a2 in [-1, 1)); x, y are not clipped."""
+    p = jnp.asarray(pose, jnp.float32)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"pose: last axis must have size 3, got shape {p.shape}")
+    return jnp.stack([p[..., 0] / cfg.workspace_half, p[..., 1] / cfg.workspace_half,
+                      wrap_yaw(p[..., 2]) / (math.pi / 2)], axis=-1)
+
+
+def grasp_to_world(grasp: jax.Array, block_pose: jax.Array) -> jax.Array:
+    """A grasp (x, y, yaw) in the block frame -> gripper pose in the world, f32[..., 3]."""
+    g, p = jnp.asarray(grasp, jnp.float32), jnp.asarray(block_pose, jnp.float32)
+    c, s = jnp.cos(p[..., 2]), jnp.sin(p[..., 2])
+    x = p[..., 0] + c * g[..., 0] - s * g[..., 1]
+    y = p[..., 1] + s * g[..., 0] + c * g[..., 1]
+    return jnp.stack([x, y, wrap_yaw(p[..., 2] + g[..., 2])], axis=-1)
+
+
+# ----------------------------------------------------------------------------- state
+@flax.struct.dataclass
+class State:
+    """One world before the grasp."""
+
+    block_id: jax.Array  # int32 [], 1..18
+    pose: jax.Array  # float32 [3], block (x m, y m, yaw rad) of its COM frame on the table
+
+
+def phase_steps(cfg: EnvConfig) -> tuple[int, int, int, int]:
+    """Steps of the descend, close, lift and hold phases."""
+    return tuple(max(1, int(round(t / cfg.dt)))
+                 for t in (cfg.t_descend, cfg.t_close, cfg.t_lift, cfg.t_hold))
+
+
+def control_profile(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Gripper z target f32[N] (m) and finger target f32[N] (m of closing travel) per step."""
+    nd, nc, nl, nh = phase_steps(cfg)
+    i = np.arange(nd + nc + nl + nh, dtype=np.float64)
+    f_desc = np.clip(i / max(1.0, DESCEND_RAMP * nd), 0, 1)
+    f_lift = np.clip((i - nd - nc) / nl, 0, 1)
+    z = Z_HIGH + (Z_LOW - Z_HIGH) * f_desc + cfg.lift_height * f_lift
+    f_close = np.clip((i - nd) / max(1.0, CLOSE_RAMP * nc), 0, 1)
+    return z.astype(np.float32), (OPEN_HALF * f_close).astype(np.float32)
+
+
+def _quat_yaw(yaw):
+    return jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw),
+                      jnp.sin(yaw / 2)], axis=-1)
+
+
+def _tilt_deg(quat: jax.Array) -> jax.Array:
+    """Angle (deg) between the block's z axis and the world z axis, from (w, x, y, z)."""
+    q = quat / jnp.linalg.norm(quat)
+    czz = 1 - 2 * (q[1] ** 2 + q[2] ** 2)
+    return jnp.degrees(jnp.arccos(jnp.clip(czz, -1.0, 1.0)))
+
+
+def _yaw_mat(yaw):
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, -s, z], -1), jnp.stack([s, c, z], -1),
+                      jnp.stack([z, z, o], -1)], -2)
+
+
+def _is_python_int(x: Any) -> bool:
+    return isinstance(x, int | np.integer) and not isinstance(x, bool)
+
+
+# Fields of mjx.Model that we may gather per block (everything that can differ between the
+# 18 compiled models and is a jax array in mjx.Model). Checked at construction.
+# geom_sameframe is static in mjx.Model but unused by its JAX implementation (mujoco-mjx 3.17).
+_UNUSED_STATIC = ("geom_sameframe",)
+
+
+class GraspEnv:
+    """The grasp environment (pure functions over `State`; vmap them for a batch)."""
+
+    def __init__(self, config: EnvConfig = DEFAULT_CONFIG):
+        if not isinstance(config, EnvConfig):
+            raise ConfigError(f"config: expected an EnvConfig, got {type(config).__name__}")
+        config.validate()
+        self.config = config
+        self.phases = phase_steps(config)
+        self.n_steps = int(sum(self.phases))
+        self._grip_step = self.phases[0] + self.phases[1] - 1  # last step of the close phase
+        z, fing = control_profile(config)
+        self._z_profile, self._finger_profile = z, fing
+        models = [_mj_model_cached(i, config) for i in range(1, blocks.NUM_BLOCKS + 1)]
+        self._mj_models = models
+        self.mx = mjx.put_model(models[0], impl="jax")
+        self.block_fields = self._differing_fields(models)
+        self._tables = {k: jnp.asarray(np.stack([getattr(m, k) for m in models]))
+                        for k in self.block_fields}
+        t = blocks.tables()
+        self._com_height = jnp.asarray(t.com_height)
+        self._cube_pos = jnp.asarray(t.cube_pos)
+        self._cube_half = jnp.asarray(t.cube_half)
+        self._cube_valid = jnp.asarray(t.cube_valid)
+        self._d0 = mjx.make_data(self.mx, impl="jax")
+
+    # ------------------------------------------------------------------ model per block
+    def _differing_fields(self, models: list[mujoco.MjModel]) -> tuple[str, ...]:
+        m0 = models[0]
+        out = []
+        for name in dir(m0):
+            if name.startswith("_"):
+                continue
+            v0 = getattr(m0, name)
+            if not isinstance(v0, np.ndarray):
+                continue
+            if all(np.array_equal(getattr(m, name), v0) for m in models[1:]):
+                continue
+            if not hasattr(self.mx, name) or name in _UNUSED_STATIC:
+                continue  # not used by MJX (names, mesh BVH, light defaults, ...)
+            if not isinstance(getattr(self.mx, name), jax.Array):
+                raise RuntimeError(f"model field {name} differs between blocks but is static "
+                                   "in mjx.Model: one model cannot serve all blocks")
+            out.append(name)
+        return tuple(out)
+
+    def model_for(self, block_index: jax.Array) -> mjx.Model:
+        """The MJX model of block index 0..17 (traced ok): per-block fields gathered."""
+        return self.mx.tree_replace({k: v[block_index] for k, v in self._tables.items()})
+
+    def mj_model_for_block(self, block_id: int) -> mujoco.MjModel:
+        """A native MjModel of the scene with block `block_id` (same model MJX simulates)."""
+        blocks.block(block_id)
+        return copy_model(self._mj_models[int(block_id) - 1])
+
+    # ------------------------------------------------------------------ reset / boxes
+    def reset(self, key: jax.Array, block_id, pose: jax.Array | None = None) -> State:
+        """A world with block `block_id` (1..18; a Python int outside raises ValueError, a
+        traced id is clipped into 1..18). pose: f32[3] block (x, y, yaw), or None for COM
+        x, y uniform over the workspace and yaw uniform in [-pi, pi)."""
+        if _is_python_int(block_id):
+            blocks.block(int(block_id))
+        elif isinstance(block_id, float | bool | str) or block_id is None:
+            raise ValueError(f"block_id must be an int in 1..{blocks.NUM_BLOCKS}, "
+                             f"got {block_id!r}")
+        bid = jnp.clip(jnp.asarray(block_id, jnp.int32), 1, blocks.NUM_BLOCKS)
+        chex.assert_shape(bid, ())
+        if pose is None:
+            h = self.config.workspace_half
+            kxy, kyaw = jax.random.split(key)
+            xy = jax.random.uniform(kxy, (2,), jnp.float32, -h, h)
+            yaw = jax.random.uniform(kyaw, (1,), jnp.float32, -math.pi, math.pi)
+            pose = jnp.concatenate([xy, yaw])
+        pose = jnp.asarray(pose, jnp.float32)
+        if pose.shape != (3,):
+            raise ValueError(f"pose: expected shape (3,), got {pose.shape}")
+        return State(block_id=bid, pose=pose)
+
+    def boxes(self, state: State) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+        """World boxes of the block at rest: pos f32[6, 3] (m), mat f32[6, 3, 3] (columns =
+        box axes), half f32[6, 3] (m), valid bool[6]."""
+        i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
+        rot = _yaw_mat(state.pose[2])
+        com = jnp.stack([state.pose[0], state.pose[1], self._com_height[i]])
+        pos = com + self._cube_pos[i] @ rot.T
+        mat = jnp.broadcast_to(rot, (blocks.MAX_CUBES, 3, 3))
+        return pos, mat, self._cube_half[i], self._cube_valid[i]
+
+    def observe(self, state: State) -> jax.Array:
+        """The camera's observation uint8[S, S, 4] (RGB + depth), S = config.camera.image_size."""
+        pos, mat, half, valid = self.boxes(state)
+        out = render.render_boxes(pos, mat, half, valid, self.config.camera)
+        obs = render.observation(out["rgb"], out["depth"], self.config.camera)
+        s = self.config.camera.image_size
+        chex.assert_shape(obs, (s, s, 4))
+        return obs
+
+    # ------------------------------------------------------------------ episode
+    def controls(self, gripper_pose: jax.Array) -> jax.Array:
+        """Control sequence f32[N, 6] of a grasp at gripper pose (x, y, yaw) (world)."""
+        n = self.n_steps
+        g = jnp.asarray(gripper_pose, jnp.float32)
+        ones = jnp.ones((n,), jnp.float32)
+        fing = jnp.asarray(self._finger_profile)
+        return jnp.stack([g[0] * ones, g[1] * ones, jnp.asarray(self._z_profile),
+                          g[2] * ones, fing, fing], axis=-1)
+
+    def initial_qpos(self, state: State, gripper_pose: jax.Array) -> jax.Array:
+        """qpos f32[13] at the start of the episode (layout in the module docstring)."""
+        i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
+        p = state.pose
+        g = jnp.asarray(gripper_pose, jnp.float32)
+        return jnp.concatenate([
+            jnp.stack([p[0], p[1], self._com_height[i]]), _quat_yaw(p[2]),
+            jnp.stack([g[0], g[1], jnp.float32(Z_HIGH), g[2]]), jnp.zeros((2,), jnp.float32)])
+
+    def _prepare(self, state: State, action: jax.Array):
+        action = jnp.asarray(action, jnp.float32)
+        if action.shape != (3,):
+            raise ValueError(f"action: expected shape (3,) per world (vmap for a batch), "
+                             f"got {action.shape}")
+        chex.assert_shape(state.pose, (3,))
+        chex.assert_shape(state.block_id, ())
+        bad_action = ~jnp.all(jnp.isfinite(action))
+        a = jnp.where(bad_action, 0.0, jnp.clip(action, -1.0, 1.0))
+        g = action_to_pose(a, self.config)
+        i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
+        m = self.model_for(i)
+        d = self._d0.replace(qpos=self.initial_qpos(state, g))
+        return m, d, self.controls(g), bad_action, i
+
+    def _outcome(self, d, bad_action, i, gz):
+        com_h = self._com_height[i]
+        finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+        nan = ~finite | bad_action
+        lift = jnp.where(nan, 0.0, d.qpos[2] - com_h)
+        tilt = jnp.where(nan, 0.0, _tilt_deg(d.qpos[3:7]))
+        success = (lift >= self.config.success_rise) & ~nan
+        info = dict(lift=lift, tilt=tilt, nan=nan, success=success,
+                    block_pos=jnp.where(nan, 0.0, d.qpos[0:3]),
+                    finger_gap=jnp.where(nan, 0.0, 2 * OPEN_HALF - d.qpos[11] - d.qpos[12]),
+                    tip_z=jnp.where(nan, 0.0, gz[self._grip_step] - TIP_BELOW_BASE))
+        return success.astype(jnp.float32), info
+
+    def grasp(self, state: State, action: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """Simulate one grasp (see the module docstring). action f32[3] in [-1, 1]^3.
+
+        Returns reward f32[] (1 iff the block's COM ends >= success_rise above its resting
+        height, finite state), info: lift f32[] (m, final COM z minus resting COM z), tilt f32[]
+        (deg, block z axis vs world z), nan bool[], success bool[], block_pos f32[3] (m, final
+        COM), finger_gap f32[] (m, final inner gap), tip_z f32[] (m, fingertip height above
+        the table at the end of the close phase: ~GRASP_TIP_Z = 0.01 unless a finger landed on
+        the block).
+        """
+        m, d, ctrl, bad_action, i = self._prepare(state, action)
+
+        def body(d, c):
+            d = mjx.step(m, d.replace(ctrl=c))
+            return d, d.qpos[9]
+
+        d, gz = jax.lax.scan(body, d, ctrl)
+        return self._outcome(d, bad_action, i, gz)
+
+    def grasp_frames(self, state: State, action: jax.Array, every: int = 5) -> dict[str, Any]:
+        """Simulate a grasp and record box poses every `every` steps (and the first state).
+
+        Returns dict: t f32[F] (s), box_pos f32[F, 9, 3], box_mat f32[F, 9, 3, 3] (columns =
+        box axes), box_half f32[9, 3], box_valid bool[9], is_gripper bool[9] (boxes 0..5 are
+        the block's cubes, 6 the palm, 7 and 8 the fingers), reward f32[], info (as `grasp`).
+        F = 1 + N // every (frames after steps every, 2 every, ...).
+        """
+        if not _is_python_int(every) or every < 1:
+            raise ValueError(f"every: must be a Python int >= 1, got {every!r}")
+        m, d, ctrl, bad_action, i = self._prepare(state, action)
+        geoms = jnp.array((*CUBE_GEOMS, *GRIPPER_GEOMS))
+        d0 = mjx.kinematics(m, d)
+
+        def body(d, c):
+            d = mjx.step(m, d.replace(ctrl=c))
+            return d, (d.geom_xpos[geoms], d.geom_xmat[geoms], d.qpos[9])
+
+        d, (xpos, xmat, gz) = jax.lax.scan(body, d, ctrl)
+        xpos = jnp.concatenate([d0.geom_xpos[geoms][None], xpos[every - 1::every]])
+        xmat = jnp.concatenate([d0.geom_xmat[geoms][None], xmat[every - 1::every]])
+        steps = np.concatenate([[0], np.arange(every, self.n_steps + 1, every)])
+        reward, info = self._outcome(d, bad_action, i, gz)
+        half = jnp.concatenate([self._cube_half[i], m.geom_size[jnp.array(GRIPPER_GEOMS)]])
+        valid = jnp.concatenate([self._cube_valid[i], jnp.ones((3,), bool)])
+        return dict(t=jnp.asarray(steps * self.config.dt, jnp.float32), box_pos=xpos,
+                    box_mat=xmat.reshape(xmat.shape[:2] + (3, 3)), box_half=half,
+                    box_valid=valid, is_gripper=jnp.arange(9) >= blocks.MAX_CUBES,
+                    reward=reward, info=info)
+
+    # ------------------------------------------------------------------ native MuJoCo
+    def native_inputs(self, state: State, action) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos f64[13], ctrl f64[N, 6]) of the same episode, for native MuJoCo."""
+        a = np.clip(np.asarray(action, np.float32), -1, 1)
+        g = action_to_pose(a, self.config)
+        return (np.asarray(self.initial_qpos(state, g), np.float64),
+                np.asarray(self.controls(g), np.float64))
+
+    def grasp_native(self, state: State, action) -> tuple[float, dict[str, float]]:
+        """The same episode with C MuJoCo (mj_step) on this block's MjModel (for tests)."""
+        bid = int(np.clip(int(state.block_id), 1, blocks.NUM_BLOCKS))
+        m = self._mj_models[bid - 1]
+        d = mujoco.MjData(m)
+        qpos, ctrl = self.native_inputs(state, action)
+        d.qpos[:] = qpos
+        for c in ctrl:
+            d.ctrl[:] = c
+            mujoco.mj_step(m, d)
+        finite = bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        com_h = float(blocks.tables().com_height[bid - 1])
+        lift = float(d.qpos[2] - com_h) if finite else 0.0
+        q = d.qpos[3:7] / np.linalg.norm(d.qpos[3:7])
+        tilt = float(np.degrees(np.arccos(np.clip(1 - 2 * (q[1] ** 2 + q[2] ** 2), -1, 1))))
+        success = finite and lift >= self.config.success_rise
+        return float(success), dict(lift=lift, tilt=tilt if finite else 0.0, nan=not finite,
+                                    success=success, block_pos=d.qpos[0:3].copy())
+
+
+__all__ = [
+    "State", "GraspEnv", "action_to_pose", "pose_to_action", "grasp_to_world", "wrap_yaw",
+    "make_xml", "mj_model_for_block", "phase_steps", "control_profile", "OPEN_HALF",
+    "GRIPPER_GROUP", "QPOS_BLOCK", "QPOS_GRIPPER", "QPOS_FINGERS",
+]
