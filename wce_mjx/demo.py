@@ -1,0 +1,145 @@
+"""`make demo`: the whole pipeline, small, on a laptop CPU (about 10 minutes on 2 cores).
+
+1. The world: overhead RGB-D observations of all 18 blocks (`observations.png`); each block's
+   first predefined grasp and a random grasp simulated in MJX in one batch (`grasps.md`);
+   a grasp as an animated GIF of the camera's view with the fingers drawn and the depth
+   channel, plus the block's height over time (`grasp.gif`, `grasp_height.png`).
+2. The pipeline on the `smoke` preset: train DDPG + SL, evaluate the five approaches,
+   ablate the search, draw the figures (into experiments/results/<smoke run>/).
+Outputs of step 1 go to experiments/results/demo/. `--world-only` stops after step 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import blocks
+from wce_mjx.config import CameraConfig, EnvConfig
+
+OUT = Path(__file__).resolve().parents[1] / "experiments" / "results" / "demo"
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def world_demo(out: Path, image_size: int = 128) -> dict:
+    from wce_mjx import env as E
+    from wce_mjx import render
+
+    plt = _plt()
+    out.mkdir(parents=True, exist_ok=True)
+    env = E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=image_size)))
+    ids = jnp.arange(1, blocks.NUM_BLOCKS + 1, dtype=jnp.int32)
+    keys = jax.random.split(jax.random.PRNGKey(0), blocks.NUM_BLOCKS)
+    states = jax.jit(jax.vmap(env.reset))(keys, ids)
+    obs = np.asarray(jax.jit(jax.vmap(env.observe))(states))
+    fig, axes = plt.subplots(6, 6, figsize=(12, 12))
+    for i, b in enumerate(blocks.catalog()):
+        ax_rgb, ax_d = axes.ravel()[2 * i], axes.ravel()[2 * i + 1]
+        ax_rgb.imshow(obs[i, ..., :3])
+        ax_d.imshow(obs[i, ..., 3], cmap="gray", vmin=0, vmax=255)
+        ax_rgb.set_title(f"{b.id} {b.name} ({b.split})", fontsize=8)
+        ax_d.set_title("depth", fontsize=8)
+    for ax in axes.ravel():
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out / "observations.png", dpi=80)
+    plt.close(fig)
+
+    # one batch: every block's first predefined grasp, then a uniform random grasp
+    grasps = jnp.asarray([b.grasps[0] for b in blocks.catalog()], jnp.float32)
+    planned = E.pose_to_action(E.grasp_to_world(grasps, states.pose), env.config)
+    rand = jax.random.uniform(jax.random.PRNGKey(1), planned.shape, minval=-1, maxval=1)
+    both = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x]), states)
+    t0 = time.time()
+    reward, info = jax.jit(jax.vmap(env.grasp))(both, jnp.concatenate([planned, rand]))
+    reward = np.asarray(reward)
+    sim_s = time.time() - t0
+    lines = ["| block | name | split | predefined grasp | lift (m) | random grasp | lift (m) |",
+             "|---|---|---|---|---|---|---|"]
+    n = blocks.NUM_BLOCKS
+    lift = np.asarray(info["lift"])
+    for i, b in enumerate(blocks.catalog()):
+        lines.append(f"| {b.id} | {b.name} | {b.split} | {'success' if reward[i] else 'fail'} | "
+                     f"{lift[i]:.3f} | {'success' if reward[n + i] else 'fail'} | "
+                     f"{lift[n + i]:.3f} |")
+    (out / "grasps.md").write_text("\n".join(lines) + "\n")
+
+    # a grasp as frames: block 3 (I3), its predefined grasp
+    st = jax.tree_util.tree_map(lambda x: x[2], states)
+    fr = env.grasp_frames(st, planned[2], every=8)
+    valid = np.asarray(fr["box_valid"]).copy()
+    valid[blocks.MAX_CUBES] = False  # hide the palm: it would cover the block from above
+    half, shown, cam = fr["box_half"], jnp.asarray(valid), env.config.camera
+
+    def frame(pos: jax.Array, mat: jax.Array) -> jax.Array:
+        r = render.render_boxes(pos, mat, half, shown, cam)
+        return render.observation(r["rgb"], r["depth"], cam)
+
+    draw = jax.jit(jax.vmap(frame))
+    frames = np.asarray(draw(fr["box_pos"], fr["box_mat"]))
+    from PIL import Image
+
+    imgs = [Image.fromarray(np.concatenate([f[..., :3], np.repeat(f[..., 3:], 3, -1)], 1))
+            for f in frames]
+    imgs[0].save(out / "grasp.gif", save_all=True, append_images=imgs[1:], duration=60, loop=0)
+    z = np.asarray(fr["box_pos"])[:, 0, 2]
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.plot(np.asarray(fr["t"]), z)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("cube 0 height (m)")
+    ax.set_title(f"grasp of I3: reward {float(fr['reward']):.0f}")
+    fig.tight_layout()
+    fig.savefig(out / "grasp_height.png", dpi=100)
+    plt.close(fig)
+    return {"predefined_success": float(reward[:n].mean()), "random_success":
+            float(reward[n:].mean()), "batch_s": sim_s}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m wce_mjx.demo", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--world-only", action="store_true", help="only step 1 (the world)")
+    parser.add_argument("--out", default=str(OUT), help="folder for step 1's files")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    print("1/2 the world: observations, grasps, a grasp video ...", flush=True)
+    w = world_demo(out)
+    print(f"    predefined grasps lifted {100 * w['predefined_success']:.0f}% of the blocks, "
+          f"random grasps {100 * w['random_success']:.0f}%; wrote {out}/observations.png, "
+          f"grasps.md, grasp.gif, grasp_height.png")
+    if args.world_only:
+        return 0
+    from wce_mjx import ablate, evaluate, figures, train
+
+    name = f"demo-smoke-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    print(f"2/2 the pipeline on the smoke preset (run {name}) ...", flush=True)
+    steps = [("train", lambda: train.main(["--preset", "smoke", "--run_name", name])),
+             ("evaluate", lambda: evaluate.main(["--run", name, "--episodes", "2"])),
+             ("ablate", lambda: ablate.main(["--run", name, "--episodes", "2"])),
+             ("figures", lambda: figures.main(["--run", name]))]
+    for label, step in steps:
+        rc = step()
+        if rc != 0:
+            print(f"demo: {label} failed (exit {rc})", file=sys.stderr)
+            return rc
+    print(f"demo done: experiments/runs/{name}, experiments/results/{name}, {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
