@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli
+from wce_mjx import blocks, cli, search
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,20 +47,14 @@ PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
     "DDPG-WCE": (97.57, 1.14, 62.91, 2.85),
 }
 APPROACHES = tuple(PAPER_TABLE1)
-SEARCH_SWITCHES = {  # search approaches: (actor_init, weighted, record_best)
-    "CE": (False, False, False),
-    "DDPG-CE": (True, False, False),
-    "DDPG-WCE": (True, True, True),
-    "w/o actor_init": (False, True, True),
-    "w/o weighted_statistic": (True, False, True),
-    "w/o record_best": (True, True, False),
-}
+SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
 
 
 def search_config(base: SearchConfig, name: str) -> SearchConfig:
-    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of approach `name`."""
-    a, w, r = SEARCH_SWITCHES[name]
-    return dataclasses.replace(base, actor_init=a, weighted=w, record_best=r)
+    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of preset `name`."""
+    p = search.PRESETS[name]
+    return dataclasses.replace(base, actor_init=p.actor_init, weighted=p.weighted,
+                               record_best=p.record_best)
 
 
 def ci95(p: float, n: int) -> float:
@@ -125,13 +119,10 @@ class Evaluator:
     """Actions of each approach and the grasp outcomes, for every seed of a run."""
 
     def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig):
-        from wce_mjx import search
-
         self.env, self.nets, self.params, self.cfg = env, nets, params, cfg
         self.seeds = int(jax.tree_util.tree_leaves(params["actor"])[0].shape[0])
         self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
         self._grasp = jax.jit(jax.vmap(env.grasp))
-        self._search = search
 
     def _policy(self, params: Any, episodes: Episodes) -> jax.Array:
         """Actions [S, E, 3] of seed-stacked actor-architecture params."""
@@ -154,7 +145,7 @@ class Evaluator:
         out = []
         for s in range(self.seeds):
             critic = jax.tree_util.tree_map(lambda x, s=s: x[s], self.params["critic"])
-            a = _chunked(lambda o, m, critic=critic: self._search.search_critic(
+            a = _chunked(lambda o, m, critic=critic: search.search_critic(
                 self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
                 actor[s])
             out.append(a)
