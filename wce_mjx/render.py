@@ -1,0 +1,297 @@
+"""The overhead RGB-D camera, rendered in JAX by analytic ray casting (no rasteriser, no GL).
+
+Camera geometry (`camera_rays`)
+    A pinhole at (0, 0, cam.height) m looking straight down (-z) at the table centre, square
+    image of S = cam.image_size pixels, full field of view cam.fovy_deg both ways. Row 0 is the
+    image top = the +y side of the world, column 0 the -x side (image right = +x, image up = +y,
+    i.e. a MuJoCo camera with identity orientation). The ray of pixel (row i, column j) goes
+    through the pixel centre:
+        u = (2 (j + 0.5) / S - 1) tan(fovy / 2),  v = (1 - 2 (i + 0.5) / S) tan(fovy / 2),
+        dir = (u, v, -1) / |(u, v, -1)|.
+    A point (x, y, z) projects to column S (x / (height - z) / tan(fovy / 2) + 1) / 2 - 0.5
+    (`project`). With the defaults (1.0 m, 40 deg) the view of the table is a square of half
+    width 0.364 m; a 30 cm block (I6) with its COM at a workspace corner (0.15, 0.15) and its top
+    10 cm above the table reaches at most 0.302 m / 0.9 = 0.336 m: every block is in view
+    anywhere in the workspace (tests/test_render.py checks all 18 blocks' corners).
+
+What is rendered (`render_boxes`)
+    K oriented boxes (a block's cubes; slot count static, typically 6) and the table, the plane
+    z = 0 with half size TABLE_HALF = 0.5 m (as MuJoCo's plane geom: seen from above only).
+    Nothing else: the gripper is out of view by construction. Per pixel and box the slab method
+    runs in the box's local frame (ray origin and direction rotated by the box matrix, all
+    elementwise, no gathers, no matmul), the nearest hit with t >= 0 wins, ties go to the lower
+    index with the table first, as in `mujoco.mj_ray`. The depth is the ray distance in metres
+    and agrees with `mj_ray` (same origin and direction, the gripper's geom group excluded) to
+    ~1e-6 m on every pixel in tests/test_render.py (tolerance 1e-4 m). The camera must lie
+    outside every box (a box containing the camera is not drawn).
+
+Shading
+    Lambert with an oblique key light KEY_LIGHT (from +x, -y, above, weight 0.6), a weaker fill
+    light FILL_LIGHT (from +x, +y, above, weight 0.3) and ambient 0.25: the top face and the
+    four side faces of an axis-aligned box get five different intensities (0.90 top, 0.67 +x,
+    0.55 -y, 0.40 +y, 0.25 -x). The block is BLOCK_RGB, the table TABLE_RGB, the background
+    (no hit; not reached with the defaults) black. No shadows.
+
+Depth channel (`observation`)
+    uint8 gray-scale: the height above the table of the surface seen, from the z-depth along the
+    optical axis (z = depth * cos(angle to the axis), height = cam.height - z), mapped linearly
+    0 .. cam.depth_range m -> 0 .. 255 (higher = brighter), rounded, clipped. With the default
+    0.15 m: table = 0, a 5 cm cube's top = round(255 * 0.05 / 0.15) = 85, a 10 cm block's
+    top = 170; one gray level is 0.59 mm. No hit (inf) maps to 0.
+
+Batching: every function here renders one world; `jax.vmap` over a leading world axis of the
+box arrays (see bench/camera.py for throughput). All float32.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx.config import CameraConfig
+
+TABLE_HALF = 0.5  # m, half size of the table plane (as the MJCF plane "0.5 0.5")
+BLOCK_RGB = (0.85, 0.25, 0.2)  # linear 0..1
+TABLE_RGB = (0.6, 0.6, 0.6)
+BACKGROUND_RGB = (0.0, 0.0, 0.0)
+AMBIENT = 0.25
+KEY_LIGHT = (0.5, -0.5, 0.7)  # direction towards the light (normalised below), weight KEY_W
+KEY_W = 0.6
+FILL_LIGHT = (0.4, 0.5, 0.75)
+FILL_W = 0.3
+DEFAULT_CAMERA = CameraConfig()  # the paper's 128 x 128 camera
+TABLE_ID = -1  # `geom` value where the table is hit
+NO_HIT = -2  # `geom` value where nothing is hit
+
+
+def _unit(v: tuple[float, float, float]) -> np.ndarray:
+    a = np.asarray(v, np.float64)
+    return a / np.linalg.norm(a)
+
+
+def _validate_cam(cam: CameraConfig) -> None:
+    if not isinstance(cam, CameraConfig):
+        raise ValueError(f"cam: expected a CameraConfig, got {type(cam).__name__}")
+    cam.validate("cam")
+
+
+@functools.lru_cache(maxsize=16)
+def _rays64(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
+    s = cam.image_size
+    t = np.tan(np.deg2rad(cam.fovy_deg) / 2.0)
+    c = (2.0 * (np.arange(s) + 0.5) / s - 1.0) * t  # -x .. +x
+    u = np.broadcast_to(c[None, :], (s, s))
+    v = np.broadcast_to(-c[:, None], (s, s))  # row 0 = +y
+    d = np.stack([u, v, -np.ones((s, s))], axis=-1)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    origin = np.array([0.0, 0.0, cam.height])
+    return origin, d
+
+
+def camera_rays(cam: CameraConfig = DEFAULT_CAMERA) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's rays: origin float32[3] (m) and unit directions float32[S, S, 3].
+
+    Row 0 is the image top (+y side of the world), column 0 the -x side. Cached per config.
+    """
+    _validate_cam(cam)
+    origin, d = _rays64(cam)
+    return origin.astype(np.float32), d.astype(np.float32)
+
+
+def project(points: np.ndarray, cam: CameraConfig = DEFAULT_CAMERA) -> np.ndarray:
+    """Pixel coordinates (row, col), float[..., 2], of world points float[..., 3] (m).
+
+    Pixel (i, j) covers rows [i - 0.5, i + 0.5) around its centre; a point is in the image when
+    both coordinates lie in [-0.5, S - 0.5]. Points must be below the camera.
+    """
+    _validate_cam(cam)
+    p = np.asarray(points, np.float64)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"points: last axis must be 3, got shape {p.shape}")
+    s = cam.image_size
+    t = np.tan(np.deg2rad(cam.fovy_deg) / 2.0)
+    dz = cam.height - p[..., 2]
+    if np.any(dz <= 0):
+        raise ValueError("points: every point must lie below the camera (z < cam.height)")
+    x = p[..., 0] / dz / t
+    y = p[..., 1] / dz / t
+    col = s * (x + 1.0) / 2.0 - 0.5
+    row = s * (1.0 - y) / 2.0 - 0.5
+    return np.stack([row, col], axis=-1)
+
+
+def _check_shape(name: str, x: jax.Array, shape: tuple[int, ...]) -> None:
+    try:
+        chex.assert_shape(x, shape)
+    except AssertionError as e:
+        raise ValueError(f"{name}: expected shape {shape}, got {jnp.shape(x)}") from e
+
+
+def _lights() -> np.ndarray:
+    """Unit directions towards the key and the fill light, float64[2, 3]."""
+    return np.stack([_unit(KEY_LIGHT), _unit(FILL_LIGHT)])
+
+
+def _shade_of_normals(n: jax.Array) -> jax.Array:
+    """Lambert shade (ambient + key + fill) of unit world normals f32[..., 3] -> f32[...]."""
+    nl = jnp.maximum(jnp.einsum("...j,lj->...l", n, jnp.asarray(_lights(), jnp.float32)), 0.0)
+    return AMBIENT + KEY_W * nl[..., 0] + FILL_W * nl[..., 1]
+
+
+def face_shade(normal: tuple[float, float, float]) -> float:
+    """The shade (0..1 multiplier of the surface colour) of a face with this world normal."""
+    nl = np.maximum(_lights() @ _unit(normal), 0.0)
+    return float(AMBIENT + KEY_W * nl[0] + FILL_W * nl[1])
+
+
+def render_boxes(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
+                 box_valid: jax.Array, cam: CameraConfig = DEFAULT_CAMERA) -> dict[str, jax.Array]:
+    """Ray-cast K boxes and the table for one world.
+
+    Args:
+      box_pos: f32[K, 3] box centres in the world frame, m.
+      box_mat: f32[K, 3, 3] world rotations, columns = the box's local axes.
+      box_half: f32[K, 3] half sizes, m (> 0).
+      box_valid: bool[K]; invalid boxes are not drawn.
+      cam: the camera (static).
+    Returns:
+      dict(rgb=uint8[S, S, 3], depth=f32[S, S] ray distance in m (inf where nothing is hit),
+           geom=int32[S, S] index of the box hit, TABLE_ID (-1) for the table, NO_HIT (-2)).
+    Traced values are not checked: a non-positive half size draws nothing for that box (or a
+    degenerate slab), NaN positions draw nothing.
+    """
+    _validate_cam(cam)
+    k = int(jnp.shape(box_pos)[0]) if jnp.ndim(box_pos) >= 1 else 0
+    if k < 1:
+        raise ValueError(f"box_pos: expected shape (K, 3) with K >= 1, got {jnp.shape(box_pos)}")
+    _check_shape("box_pos", box_pos, (k, 3))
+    _check_shape("box_mat", box_mat, (k, 3, 3))
+    _check_shape("box_half", box_half, (k, 3))
+    _check_shape("box_valid", box_valid, (k,))
+
+    box_pos = jnp.asarray(box_pos, jnp.float32)
+    box_mat = jnp.asarray(box_mat, jnp.float32)
+    box_half = jnp.asarray(box_half, jnp.float32)
+    box_valid = jnp.asarray(box_valid, bool)
+
+    origin64, dirs64 = _rays64(cam)
+    dirs = dirs64.astype(np.float32)
+    dx, dy, dz = (jnp.asarray(dirs[..., a]) for a in range(3))  # [S, S] constants
+
+    # Table: fixed camera and plane, so its distance and hit mask are constants.
+    t_tab = origin64[2] / -dirs64[..., 2]
+    on_tab = (np.abs(t_tab * dirs64[..., 0]) <= TABLE_HALF) & (
+        np.abs(t_tab * dirs64[..., 1]) <= TABLE_HALF)
+    best_t = jnp.asarray(np.where(on_tab, t_tab, np.inf).astype(np.float32))
+    best_id = jnp.asarray(np.where(on_tab, TABLE_ID, NO_HIT).astype(np.int32))
+    best_shade = jnp.zeros_like(best_t)
+
+    # Per box (tiny): ray origin in the box frame, and the shade of each of its 6 faces.
+    origin = jnp.asarray(origin64, jnp.float32)
+    o_loc = jnp.einsum("kja,kj->ka", box_mat, origin[None, :] - box_pos)  # R^T (o - p)
+    axes = jnp.swapaxes(box_mat, 1, 2)  # [K, a, 3]: world direction of local axis a
+    shade_pos = _shade_of_normals(axes)  # [K, 3] shade of the +a face
+    shade_neg = _shade_of_normals(-axes)  # [K, 3] shade of the -a face
+
+    for b in range(k):  # static unroll over box slots: one elementwise fusion over pixels
+        near, far, shade = [], [], []
+        for a in range(3):
+            r = box_mat[b, :, a]
+            d_a = dx * r[0] + dy * r[1] + dz * r[2]  # ray direction along local axis a
+            inv = 1.0 / d_a
+            t1 = (-box_half[b, a] - o_loc[b, a]) * inv
+            t2 = (box_half[b, a] - o_loc[b, a]) * inv
+            near.append(jnp.minimum(t1, t2))
+            far.append(jnp.maximum(t1, t2))
+            # a ray travelling towards -a enters through the +a face
+            shade.append(jnp.where(d_a < 0, shade_pos[b, a], shade_neg[b, a]))
+        t_near = jnp.maximum(jnp.maximum(near[0], near[1]), near[2])
+        t_far = jnp.minimum(jnp.minimum(far[0], far[1]), far[2])
+        hit_shade = jnp.where(near[0] == t_near, shade[0],
+                               jnp.where(near[1] == t_near, shade[1], shade[2]))
+        hit = box_valid[b] & (t_near <= t_far) & (t_near >= 0) & (t_near < best_t)
+        best_t = jnp.where(hit, t_near, best_t)
+        best_id = jnp.where(hit, b, best_id)
+        best_shade = jnp.where(hit, hit_shade, best_shade)
+
+    tab_shade = face_shade((0.0, 0.0, 1.0))
+    chans = []
+    for c in range(3):
+        col = jnp.where(best_id >= 0, BLOCK_RGB[c] * best_shade,
+                        jnp.where(best_id == TABLE_ID, TABLE_RGB[c] * tab_shade,
+                                  BACKGROUND_RGB[c]))
+        chans.append(jnp.round(jnp.clip(col, 0.0, 1.0) * 255.0).astype(jnp.uint8))
+    rgb = jnp.stack(chans, axis=-1)
+    return {"rgb": rgb, "depth": best_t, "geom": best_id}
+
+
+def depth_to_uint8(depth_m: jax.Array, cam: CameraConfig = DEFAULT_CAMERA) -> jax.Array:
+    """Gray-scale depth uint8[S, S] from ray distances f32[S, S] (m): height above the table
+    (cam.height - z-depth along the optical axis) 0 .. cam.depth_range -> 0 .. 255."""
+    _validate_cam(cam)
+    s = cam.image_size
+    _check_shape("depth_m", depth_m, (s, s))
+    _, dirs64 = _rays64(cam)
+    cos_axis = jnp.asarray((-dirs64[..., 2]).astype(np.float32))
+    height = cam.height - jnp.asarray(depth_m, jnp.float32) * cos_axis  # inf -> -inf -> 0
+    scaled = jnp.clip(height * (255.0 / cam.depth_range), 0.0, 255.0)
+    return jnp.round(scaled).astype(jnp.uint8)
+
+
+def observation(rgb: jax.Array, depth_m: jax.Array,
+                cam: CameraConfig = DEFAULT_CAMERA) -> jax.Array:
+    """The agent's observation uint8[S, S, 4]: RGB, then the gray-scale depth (see module doc).
+
+    Args:
+      rgb: uint8[S, S, 3] from `render_boxes`.
+      depth_m: f32[S, S] ray distances in m from `render_boxes` (inf = nothing hit -> 0).
+    """
+    _validate_cam(cam)
+    s = cam.image_size
+    _check_shape("rgb", rgb, (s, s, 3))
+    d = depth_to_uint8(depth_m, cam)
+    rgb = jnp.asarray(rgb, jnp.uint8)
+    # Pack the 4 channels into one uint32 per pixel (little-endian: byte 0 = R) and reinterpret
+    # it as 4 bytes. A concatenate over the channel axis instead made XLA's fused loop redo the
+    # ray cast for every channel (CPU: 9 ms instead of 0.5 ms per 128 x 128 frame).
+    u = lambda x: x.astype(jnp.uint32)
+    packed = u(rgb[..., 0]) | (u(rgb[..., 1]) << 8) | (u(rgb[..., 2]) << 16) | (u(d) << 24)
+    return jax.lax.bitcast_convert_type(packed, jnp.uint8)
+
+
+def render_observation(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
+                       box_valid: jax.Array, cam: CameraConfig = DEFAULT_CAMERA) -> jax.Array:
+    """`observation` of `render_boxes`: uint8[S, S, 4] for one world (vmap for a batch)."""
+    out = render_boxes(box_pos, box_mat, box_half, box_valid, cam)
+    return observation(out["rgb"], out["depth"], cam)
+
+
+def yaw_matrix(yaw: jax.Array) -> jax.Array:
+    """Rotation about z, f32[..., 3, 3] from yaw f32[...] (rad)."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, -s, z], -1), jnp.stack([s, c, z], -1),
+                      jnp.stack([z, z, o], -1)], -2)
+
+
+def place_boxes(cube_pos: jax.Array, pose: jax.Array,
+                com_height: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """World centres f32[K, 3] and rotations f32[K, 3, 3] of a block's cubes.
+
+    Args:
+      cube_pos: f32[K, 3] cube centres in the block frame (COM origin), m.
+      pose: f32[3] block (x, y, yaw) on the table (m, m, rad).
+      com_height: f32[] height of the COM above the table, m.
+    """
+    k = int(jnp.shape(cube_pos)[0])
+    _check_shape("cube_pos", cube_pos, (k, 3))
+    _check_shape("pose", pose, (3,))
+    pose = jnp.asarray(pose, jnp.float32)
+    rot = yaw_matrix(pose[2])
+    com = jnp.stack([pose[0], pose[1], jnp.asarray(com_height, jnp.float32)])
+    pos = com[None, :] + jnp.asarray(cube_pos, jnp.float32) @ rot.T
+    return pos, jnp.broadcast_to(rot, (k, 3, 3))
