@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate
+from wce_mjx import blocks, cli, evaluate, sharding
 from wce_mjx.config import ConfigError, EvalConfig
 
 VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
@@ -80,19 +80,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="run folder (name under experiments/runs/, path, or 'latest')")
     parser.add_argument("--out", default=None,
                         help="results folder (default experiments/results/<run name>)")
+    sharding.add_device_args(parser)
     cli.add_config_args(parser, EvalConfig)
     args = parser.parse_args(argv)
+    sharding.setup(args)
     try:
         cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
         cfg.validate()
+        sharding.resolve_devices(args.devices)
         env, nets, params, run_dir = evaluate.load(args.run)
-    except ConfigError as e:
+    except (ConfigError, ValueError) as e:
         parser.error(str(e))
     except Exception as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     t0 = time.time()
-    rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS)
+    rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS, devices=args.devices)
     summary = evaluate.summarise(rewards)
     seeds = int(rewards[VARIANTS[0]].shape[0])
     meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0)

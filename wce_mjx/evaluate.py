@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli, search
+from wce_mjx import blocks, cli, search, sharding
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,19 +98,29 @@ def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] = tuple(
     return Episodes(block_ids=ids, states=states, obs=obs)
 
 
-def _chunked(fn: Callable, n: int, chunk: int, *args: Any) -> Any:
-    """fn over the leading axis of args in chunks of `chunk` (the last one padded, so one
-    compiled shape serves every chunk)."""
+def _chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
+    """fn over the leading axis of args in chunks of `chunk` items.
+
+    Every chunk is padded to the same size (so one compiled shape serves all) and, with a
+    device mesh, to a multiple of the device count, then split over the devices along that
+    axis (`wce_mjx.sharding`); the padding is dropped from the outputs.
+    """
+    size = min(chunk, n)
+    if mesh is not None:
+        size = sharding.pad_to(size, mesh.size)
     outs = []
     for lo in range(0, n, chunk):
         hi = min(lo + chunk, n)
-        pad = chunk - (hi - lo) if n > chunk else 0
+        pad = size - (hi - lo)
 
         def take(x, lo=lo, hi=hi, pad=pad):
             x = x[lo:hi]
             return jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) if pad else x
 
-        out = fn(*[jax.tree_util.tree_map(take, a) for a in args])
+        part = [jax.tree_util.tree_map(take, a) for a in args]
+        if mesh is not None:
+            part = sharding.shard_batch(part, mesh)
+        out = fn(*part)
         outs.append(jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], out))
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
 
@@ -118,8 +128,9 @@ def _chunked(fn: Callable, n: int, chunk: int, *args: Any) -> Any:
 class Evaluator:
     """Actions of each approach and the grasp outcomes, for every seed of a run."""
 
-    def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig):
-        self.env, self.nets, self.params, self.cfg = env, nets, params, cfg
+    def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
+                 mesh: Any = None):
+        self.env, self.nets, self.params, self.cfg, self.mesh = env, nets, params, cfg, mesh
         self.seeds = int(jax.tree_util.tree_leaves(params["actor"])[0].shape[0])
         self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
         self._grasp = jax.jit(jax.vmap(env.grasp))
@@ -128,7 +139,8 @@ class Evaluator:
         """Actions [S, E, 3] of seed-stacked actor-architecture params."""
         n = len(episodes.block_ids)
         per_chunk = lambda o: jnp.swapaxes(self._actor(params, o), 0, 1)  # noqa: E731  [E', S, 3]
-        return jnp.swapaxes(_chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs), 0, 1)
+        return jnp.swapaxes(_chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
+                                     mesh=self.mesh), 0, 1)
 
     def actions(self, approach: str, episodes: Episodes) -> jax.Array:
         """Actions [S, E, 3] of `approach` on the evaluation set."""
@@ -147,7 +159,7 @@ class Evaluator:
             critic = jax.tree_util.tree_map(lambda x, s=s: x[s], self.params["critic"])
             a = _chunked(lambda o, m, critic=critic: search.search_critic(
                 self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
-                actor[s])
+                actor[s], mesh=self.mesh)
             out.append(a)
         return jnp.stack(out)
 
@@ -157,13 +169,16 @@ class Evaluator:
         states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
             (s * e, *x.shape[1:])), episodes.states)
         flat = actions.reshape(s * e, 3)
-        reward, _ = _chunked(self._grasp, s * e, self.cfg.grasp_chunk, states, flat)
+        reward, _ = _chunked(self._grasp, s * e, self.cfg.grasp_chunk, states, flat,
+                             mesh=self.mesh)
         return np.asarray(reward).reshape(s, e)
 
 
 def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
-             approaches: tuple[str, ...], progress: bool = True) -> dict[str, np.ndarray]:
-    """Rewards [S, 18 * episodes] of every approach, on shared placements."""
+             approaches: tuple[str, ...], progress: bool = True,
+             devices: int | None = None) -> dict[str, np.ndarray]:
+    """Rewards [S, 18 * episodes] of every approach, on shared placements; the episode axis
+    is split over `devices` devices (default: all)."""
     from tqdm import tqdm
 
     cfg.validate()
@@ -171,7 +186,7 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
         if a not in APPROACHES and a not in SEARCH_SWITCHES:
             known = list(dict.fromkeys(APPROACHES + tuple(SEARCH_SWITCHES)))
             raise ConfigError(f"approaches: unknown approach {a!r}; known: {known}")
-    ev = Evaluator(env, nets, params, cfg)
+    ev = Evaluator(env, nets, params, cfg, sharding.mesh_for(devices))
     episodes = make_episodes(env, cfg)
     out = {}
     for a in tqdm(approaches, desc="approaches", disable=not progress):
@@ -286,23 +301,26 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"comma-separated subset of {','.join(APPROACHES)}")
     parser.add_argument("--out", default=None, help="results folder (default "
                         "experiments/results/<run name>)")
+    sharding.add_device_args(parser)
     cli.add_config_args(parser, EvalConfig)
     args = parser.parse_args(argv)
+    sharding.setup(args)
     try:
         cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
         cfg.validate()
+        sharding.resolve_devices(args.devices)
         approaches = tuple(a for a in args.approaches.split(",") if a)
         bad = [a for a in approaches if a not in APPROACHES]
         if bad:
             raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
         env, nets, params, run_dir = load(args.run)
-    except ConfigError as e:
+    except (ConfigError, ValueError) as e:
         parser.error(str(e))
     except Exception as e:  # missing/corrupt checkpoints
         print(f"error: {e}", file=sys.stderr)
         return 1
     t0 = time.time()
-    rewards = evaluate(env, nets, params, cfg, approaches)
+    rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = summarise(rewards)
     seeds = int(next(v for k, v in rewards.items() if not k.startswith("_")).shape[0])
     meta = meta_for(run_dir, cfg, seeds, time.time() - t0)

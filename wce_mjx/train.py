@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import checkpoints, cli
+from wce_mjx import checkpoints, cli, sharding
 from wce_mjx.config import ConfigError, DDPGConfig, EnvConfig, SLConfig, TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -174,14 +174,22 @@ class NaNLoss(RuntimeError):
 
 
 def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
-              interrupt: _Interrupt, max_chunks: int | None = None) -> tuple[Any, dict]:
-    """Train one phase to completion (or until interrupted) -> (state, summary)."""
+              interrupt: _Interrupt, max_chunks: int | None = None,
+              mesh: Any = None) -> tuple[Any, dict]:
+    """Train one phase to completion (or until interrupted) -> (state, summary).
+
+    With a device mesh, the seed axis of the state is split over its devices.
+    """
     from tqdm import tqdm
 
     ckpt_dir = run_dir / "checkpoints" / phase.name
     keys = seed_keys(cfg, phase.name)
     seeds = [cfg.seed + i for i in range(cfg.seeds)]
     abstract = jax.eval_shape(phase.init, keys)
+    if mesh is not None:
+        keys = sharding.shard_batch(keys, mesh)
+        abstract = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(
+            a.shape, a.dtype, sharding=sharding.batch_sharding(mesh)), abstract)
     if checkpoints.latest_step(ckpt_dir) is not None:
         it, state = checkpoints.restore(ckpt_dir, abstract)
         logger.truncate(phase.name, it)
@@ -200,7 +208,8 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
                disable=None)
     while it < phase.iterations:
         state, metrics = phase.chunk(state)
-        metrics = {k: np.asarray(v).mean(axis=1) for k, v in metrics.items()}  # [S]
+        metrics = {k: np.asarray(sharding.to_host(v)).mean(axis=1)
+                   for k, v in metrics.items()}  # [S]
         it += cfg.chunk
         chunks += 1
         bad = [k for k in phase.loss_keys if not np.all(np.isfinite(metrics[k]))]
@@ -225,9 +234,14 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
     return state, summary
 
 
-def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None) -> dict:
-    """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary."""
+def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
+          devices: int | None = None) -> dict:
+    """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
+
+    devices: how many devices share the seeds (default: the most that divide cfg.seeds).
+    """
     cfg.validate()
+    mesh = sharding.mesh_for(devices, cfg.seeds, "seeds")
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg_path = run_dir / "config.json"
     if not cfg_path.exists():
@@ -235,11 +249,13 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None) -> dic
     _, _, phases = build(cfg)
     logger = Logger(run_dir)
     summary: dict[str, Any] = {"run": str(run_dir), "preset": cfg.preset, "seeds": cfg.seeds,
-                               "devices": [str(d) for d in jax.devices()], "phases": {}}
+                               "devices": [str(d) for d in (mesh.devices.ravel() if mesh
+                                                            else jax.devices()[:1])],
+                               "phases": {}}
     try:
         with _Interrupt() as interrupt:
             for phase in phases:
-                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks)
+                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks, mesh)
                 summary["phases"][phase.name] = s
                 if interrupt.requested or s["iteration"] < phase.iterations:
                     summary["stopped"] = True
@@ -304,8 +320,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="continue a stopped run (folder name under experiments/runs/, a "
                              "path, or 'latest'); takes its config from the run folder")
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
+    sharding.add_device_args(parser)
     cli.add_config_args(parser, TrainConfig, skip=("preset",))
     args = parser.parse_args(argv)
+    sharding.setup(args)
     try:
         given = cli.overrides(args, TrainConfig, skip=("preset",))
         if args.resume:
@@ -321,11 +339,12 @@ def main(argv: list[str] | None = None) -> int:
             if (run_dir / "config.json").exists():
                 raise ConfigError(f"run_name: {run_dir} already exists; use --resume {name}")
         cfg.validate()
-    except ConfigError as e:
+        sharding.resolve_devices(args.devices, cfg.seeds, "seeds")
+    except (ConfigError, ValueError) as e:
         parser.error(str(e))
     print(f"run folder: {run_dir}")
     try:
-        summary = train(cfg, run_dir, args.max_chunks)
+        summary = train(cfg, run_dir, args.max_chunks, args.devices)
     except (checkpoints.CheckpointError, NaNLoss) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
