@@ -158,8 +158,22 @@ class DDPGConfig:
     sigma_start: float = 0.5  # std of the Gaussian around the actor's action (action units)
     sigma_end: float = 0.015
     sigma_iters: int = 20_000
+    # Search inside training (the paper's future work; "off" is the paper):
+    # "explore": collected actions are WCE's action over the current critic, started from the
+    #            actor's action, with the eps-Gaussian exploration on top;
+    # "distill": the actor's loss adds distill_weight * |actor(s) - WCE(s)|^2 on replay states;
+    # "both":    the two together.
+    search_in_training: str = "off"
+    distill_weight: float = 1.0
+    train_search: SearchConfig = SearchConfig()  # the search used inside training (DDPG-WCE)
 
     def validate(self, prefix: str = "ddpg") -> None:
+        _check(self.search_in_training in ("off", "explore", "distill", "both"),
+               f"{prefix}.search_in_training",
+               f"must be off, explore, distill or both, got {self.search_in_training!r}")
+        _check(self.distill_weight >= 0 and math.isfinite(self.distill_weight),
+               f"{prefix}.distill_weight", f"must be finite and >= 0, got {self.distill_weight}")
+        self.train_search.validate(f"{prefix}.train_search")
         for name in ("iterations", "batch_size", "buffer_size", "prefill", "num_envs",
                      "per_beta_iters", "eps_iters", "sigma_iters"):
             v = getattr(self, name)

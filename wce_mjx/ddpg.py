@@ -19,6 +19,11 @@ Choices where the paper is silent (also in README):
 - TD target: y = r + discount * Q'(s', pi'(s')) with target networks (soft updates, tau);
   `discount = gamma * (1 - terminal)`. One-step tasks store no next observation, and the
   target is the reward. Probability targets are clipped to [0, 1].
+- Search in training (`search_in_training`, the paper's future work; "off" is the paper and
+  leaves the computation unchanged): "explore" collects WCE's action over the current critic
+  (started from the actor's) with exploration on top; "distill" adds
+  distill_weight * |actor(s) - WCE(s)|^2 to the actor's loss on the sampled replay states, WCE
+  run over the just-updated critic from the actor's action; "both" does both.
 - Exploration (paper): with probability eps, a ~ N(actor(s), sigma^2); if any
   non-periodic coordinate leaves [-1, 1] the whole action is redrawn uniformly; periodic
   coordinates (the grasp yaw) are wrapped instead, since yaw -1 and +1 are the same grasp.
@@ -177,11 +182,30 @@ class Trainer:
         q = self.nets.output(logit)
         return jnp.mean(weights * per_sample), (q, y - q)
 
-    def actor_loss(self, actor: Params, critic: Params, obs: jax.Array) -> jax.Array:
-        """-mean of the critic's logit (probability) or value at the actor's action."""
+    def actor_loss(self, actor: Params, critic: Params, obs: jax.Array,
+                   target: jax.Array | None = None) -> jax.Array:
+        """-mean of the critic's logit (probability) or value at the actor's action; with a
+        `target` action [B, d] (search in training), plus distill_weight * distill_loss."""
         a = self.nets.actor(actor, obs)
         h = jax.lax.stop_gradient(self.nets.features(critic, obs))
-        return -jnp.mean(self.nets.q_logit_from_features(critic, h, a))
+        loss = -jnp.mean(self.nets.q_logit_from_features(critic, h, a))
+        if target is not None:
+            loss = loss + self.cfg.distill_weight * self.distill_loss(a, target)
+        return loss
+
+    def distill_loss(self, action: jax.Array, target: jax.Array) -> jax.Array:
+        """mean over the batch of |action - target|^2, periodic coordinates wrapped."""
+        diff = wrap_periodic(action - jax.lax.stop_gradient(target), self.task.periodic_dims)
+        return jnp.mean(jnp.sum(jnp.square(diff), axis=-1))
+
+    def searched(self, critic: Params, obs: jax.Array, start: jax.Array,
+                 key: chex.PRNGKey) -> jax.Array:
+        """WCE's actions [B, d] over `critic`, started from `start` (search in training)."""
+        from wce_mjx.search import critic_search
+
+        action, _ = critic_search(critic, obs, jax.lax.stop_gradient(start), key,
+                                  networks=self.nets, config=self.cfg.train_search)
+        return action
 
     # --- one update
 
@@ -195,7 +219,12 @@ class Trainer:
             agent.critic, batch, y, weights)
         c_upd, critic_opt = self.critic_tx.update(c_grad, agent.critic_opt, agent.critic)
         critic = optax.apply_updates(agent.critic, c_upd)
-        a_loss, a_grad = jax.value_and_grad(self.actor_loss)(agent.actor, critic, batch.obs)
+        target = None
+        if cfg.search_in_training in ("distill", "both"):
+            start = self.nets.actor(agent.actor, batch.obs)
+            target = self.searched(critic, batch.obs, start, jax.random.fold_in(key, 1))
+        a_loss, a_grad = jax.value_and_grad(self.actor_loss)(agent.actor, critic, batch.obs,
+                                                             target)
         a_upd, actor_opt = self.actor_tx.update(a_grad, agent.actor_opt, agent.actor)
         actor = optax.apply_updates(agent.actor, a_upd)
         soft = lambda tgt, new: optax.incremental_update(new, tgt, cfg.tau)  # noqa: E731
@@ -206,6 +235,9 @@ class Trainer:
         replay = replay_lib.update_priorities(replay, idx, td, cfg.per_eps)
         metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q),
                    "td_abs": jnp.mean(jnp.abs(td)), "beta": beta}
+        if target is not None:
+            metrics["distill_loss"] = self.distill_loss(self.nets.actor(actor, batch.obs),
+                                                        target)
         return agent, replay, metrics
 
     # --- collection
@@ -226,6 +258,9 @@ class Trainer:
 
         def policy(obs: jax.Array, k: chex.PRNGKey) -> jax.Array:
             a = self.nets.actor(state.agent.actor, obs)
+            if cfg.search_in_training in ("explore", "both"):
+                k, k_search = jax.random.split(k)
+                a = self.searched(state.agent.critic, obs, a, k_search)
             return explore(k, a, sched["eps"], sched["sigma"], self.task.periodic_dims)
 
         carry, transitions = self.collect(state, k_collect, policy)

@@ -316,10 +316,11 @@ def _check_critic(networks: Networks, critic_params: Params, obs: Any, init_mean
                          f"got {tuple(jnp.shape(obs))}")
 
 
-@functools.partial(jax.jit, static_argnames=("networks", "config", "factored"))
-def _search_critic_jit(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
-                       key: chex.PRNGKey, *, networks: Networks, config: SearchConfig,
-                       factored: bool) -> tuple[jax.Array, jax.Array]:
+def critic_search(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
+                  key: chex.PRNGKey, *, networks: Networks, config: SearchConfig,
+                  factored: bool = True) -> tuple[jax.Array, jax.Array]:
+    """The network path without validation or jit: for use inside other jitted code (the
+    trainer's search-in-training). Same arguments and results as `search_critic`."""
     h = networks.features(critic_params, obs)  # [B, F]: the trunk, once per state
     if factored:
         pre, post = head_split(networks, critic_params)
@@ -330,6 +331,9 @@ def _search_critic_jit(critic_params: Params, obs: jax.Array, init_mean: jax.Arr
                                                                             h_b.shape[-1])), a)
 
     return _vmapped(q_fn, h, init_mean, key, config)
+
+
+_search_critic_jit = jax.jit(critic_search, static_argnames=("networks", "config", "factored"))
 
 
 def search_critic(networks: Networks, critic_params: Params, obs: jax.Array,
