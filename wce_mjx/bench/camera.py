@@ -161,7 +161,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
         plan = [("jax", (1, 16), 3), ("multiray", (1, 16), 3), ("mjx", (1,), 2)]
     else:
         plan = [("jax", (1, 64, 256, 1024, 4096, 16384), 20),
-                ("multiray", (1, 64, 256, 1024, 4096, 16384), 3),
+                ("multiray", (1, 64, 1024, 4096), 3),
                 ("mjx", (1, 64, 256), 10)]
     fns = {"jax": bench_jax, "multiray": bench_multiray, "mjx": bench_mjx_ray}
     rows = []
@@ -171,7 +171,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
             print(f"camera {row['impl']:12s} batch {b:6d}: {row['frames_per_s']:12,.0f} frames/s"
                   f"  (compile {row['compile_s']:.2f} s)", flush=True)
             rows.append(row)
-    record("camera", rows, out)
+            record("camera", rows, out)  # keep what is measured if the machine goes away
     return rows
 
 

@@ -61,7 +61,8 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
         plan, reps = [(1, "float32", True), (2, "float32", False)], 2
     else:
         base = TrainConfig(chunk=256)
-        plan, reps = [(1, "float32", False), (5, "float32", True), (5, "bfloat16", False)], 2
+        # most informative first: each variant is recorded as soon as it is measured
+        plan, reps = [(5, "float32", True), (5, "bfloat16", False), (1, "float32", False)], 2
     rows: list[dict[str, Any]] = []
     for seeds, dtype, sl in plan:
         cfg = dataclasses.replace(base, seeds=seeds, train_sl=sl,

@@ -118,7 +118,7 @@ def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
 def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict]:
     """Measure and record `world.json`. quick: small batches (CPU smoke test, ~1 minute)."""
     env = E.GraspEnv()
-    sizes = (16, 64) if quick else (256, 1024, 4096, 16384)
+    sizes = (16, 64) if quick else (1024, 4096, 16384)
     native_n = 64 if quick else 4096
     rows = [bench_native(env, native_n)]
     native = rows[0]["episodes_per_s"]
@@ -130,6 +130,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict]:
         rows.append(r)
         print(f"mjx batch {n}: {r['episodes_per_s']:,.0f} episodes/s "
               f"(compile {r['compile_s']:.1f} s, x{r['speedup']:.2f} native)", flush=True)
+        record("world", rows, out)  # keep what is measured if the machine goes away
     r, _ = bench_mjx(env, sizes[-1], mixed=True, compiled=compiled)
     r["speedup"] = r["episodes_per_s"] / native
     rows.append(r)
