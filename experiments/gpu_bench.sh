@@ -14,4 +14,4 @@ if [ -d .whl ]; then
 fi
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
-python3 -m wce_mjx.bench --out "$OUT" "$@" 2>&1 | grep -v "Failed to import" | tee "$OUT/bench.log"
+python3 -m wce_mjx.bench --out "$OUT" "$@" 2>&1 | grep --line-buffered -v "Failed to import" | tee "$OUT/bench.log"
