@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate, sharding
-from wce_mjx.config import ConfigError, EvalConfig
+from wce_mjx import blocks, evaluate
 
 VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
 LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}
@@ -76,24 +75,10 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m wce_mjx.ablate",
         description="Ablate WCE's enhancements on every block (paper Figs. 4, 5): WCE, CE, "
                     "w/o actor_init, w/o weighted_statistic, w/o record_best.")
-    parser.add_argument("--run", default="latest",
-                        help="run folder (name under experiments/runs/, path, or 'latest')")
-    parser.add_argument("--out", default=None,
-                        help="results folder (default experiments/results/<run name>)")
-    sharding.add_device_args(parser)
-    cli.add_config_args(parser, EvalConfig)
-    args = parser.parse_args(argv)
-    sharding.setup(args)
-    try:
-        cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
-        cfg.validate()
-        sharding.resolve_devices(args.devices)
-        env, nets, params, run_dir = evaluate.load(args.run)
-    except (ConfigError, ValueError) as e:
-        parser.error(str(e))
-    except Exception as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    parsed = evaluate.parse_run_args(parser, argv)
+    if isinstance(parsed, int):
+        return parsed
+    args, cfg, (env, nets, params, run_dir) = parsed
     t0 = time.time()
     rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS, devices=args.devices)
     summary = evaluate.summarise(rewards)

@@ -289,18 +289,16 @@ def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float) -> dict[
             "eval_config": cli.to_dict(cfg), **provenance()}
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m wce_mjx.evaluate",
-        description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on all 18 "
-                    "blocks (Table I); writes experiments/results/<run>/table1.{md,json} and "
-                    "table1_per_block.csv.")
+def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
+                   check: Callable[[argparse.Namespace], None] | None = None
+                   ) -> tuple[argparse.Namespace, EvalConfig, tuple[Any, Any, dict, Path]] | int:
+    """The command line shared by evaluate and ablate: --run, --out, --devices,
+    --distributed and every EvalConfig field. Bad input exits with a message (status 2)
+    before anything is compiled; a missing or corrupt run returns status 1."""
     parser.add_argument("--run", default="latest",
                         help="run folder (name under experiments/runs/, path, or 'latest')")
-    parser.add_argument("--approaches", default=",".join(APPROACHES),
-                        help=f"comma-separated subset of {','.join(APPROACHES)}")
-    parser.add_argument("--out", default=None, help="results folder (default "
-                        "experiments/results/<run name>)")
+    parser.add_argument("--out", default=None,
+                        help="results folder (default experiments/results/<run name>)")
     sharding.add_device_args(parser)
     cli.add_config_args(parser, EvalConfig)
     args = parser.parse_args(argv)
@@ -309,16 +307,36 @@ def main(argv: list[str] | None = None) -> int:
         cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
         cfg.validate()
         sharding.resolve_devices(args.devices)
-        approaches = tuple(a for a in args.approaches.split(",") if a)
-        bad = [a for a in approaches if a not in APPROACHES]
-        if bad:
-            raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
-        env, nets, params, run_dir = load(args.run)
+        if check is not None:
+            check(args)
+        loaded = load(args.run)
     except (ConfigError, ValueError) as e:
         parser.error(str(e))
     except Exception as e:  # missing/corrupt checkpoints
         print(f"error: {e}", file=sys.stderr)
         return 1
+    return args, cfg, loaded
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m wce_mjx.evaluate",
+        description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on all 18 "
+                    "blocks (Table I); writes experiments/results/<run>/table1.{md,json} and "
+                    "table1_per_block.csv.")
+    parser.add_argument("--approaches", default=",".join(APPROACHES),
+                        help=f"comma-separated subset of {','.join(APPROACHES)}")
+
+    def check(args: argparse.Namespace) -> None:
+        bad = [a for a in args.approaches.split(",") if a and a not in APPROACHES]
+        if bad:
+            raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
+
+    parsed = parse_run_args(parser, argv, check)
+    if isinstance(parsed, int):
+        return parsed
+    args, cfg, (env, nets, params, run_dir) = parsed
+    approaches = tuple(a for a in args.approaches.split(",") if a)
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = summarise(rewards)
