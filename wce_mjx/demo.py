@@ -1,4 +1,4 @@
-"""`make demo`: the whole pipeline, small, on a laptop CPU (about 10 minutes on 2 cores).
+"""`make demo`: the whole pipeline, small, on a laptop CPU (about 5 minutes on 2 cores).
 
 1. The world: overhead RGB-D observations of all 18 blocks (`observations.png`); each block's
    first predefined grasp and a random grasp simulated in MJX in one batch (`grasps.md`);

@@ -300,7 +300,9 @@ def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
     parser.add_argument("--out", default=None,
                         help="results folder (default experiments/results/<run name>)")
     sharding.add_device_args(parser)
-    cli.add_config_args(parser, EvalConfig)
+    # the switches are set per approach / variant, so they are not flags here
+    cli.add_config_args(parser, EvalConfig, skip=("search.actor_init", "search.weighted",
+                                                  "search.record_best"))
     args = parser.parse_args(argv)
     sharding.setup(args)
     try:
