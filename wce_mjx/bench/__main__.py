@@ -3,6 +3,7 @@
     python -m wce_mjx.bench                 # every benchmark, full size (meant for one GPU)
     python -m wce_mjx.bench --quick         # small sizes: a smoke test of the benchmarks on a CPU
     python -m wce_mjx.bench world camera    # a subset
+    python -m wce_mjx.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
     python -m wce_mjx.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
 Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
@@ -20,14 +21,16 @@ from pathlib import Path
 
 from wce_mjx.bench import report
 
-NAMES = ("world", "camera", "search", "train")
+NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
+EXTRA = ("scaling",)  # by name only: 1, 2, 4, 8 devices (a multi-GPU machine)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m wce_mjx.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("names", nargs="*", choices=[*NAMES, []], default=[],
-                        help=f"benchmarks to run (default: all of {', '.join(NAMES)})")
+    parser.add_argument("names", nargs="*", choices=[*NAMES, *EXTRA, []], default=[],
+                        help=f"benchmarks to run (default: {', '.join(NAMES)}; also "
+                             f"{', '.join(EXTRA)})")
     parser.add_argument("--quick", action="store_true",
                         help="small sizes (CPU smoke test); results go to --out")
     parser.add_argument("--out", default=None,
