@@ -14,7 +14,7 @@ from wce_mjx.config import TrainConfig  # noqa: E402
 def tiny_cfg(**kw) -> TrainConfig:
     """The smoke preset, shortened further for tests."""
     cfg = train.PRESETS["smoke"]()
-    cfg = dataclasses.replace(cfg, chunk=16, checkpoint_every=32,
+    cfg = dataclasses.replace(cfg, chunk=16, checkpoint_every=32, eval_every=32, eval_episodes=1,
                               ddpg=dataclasses.replace(cfg.ddpg, iterations=64),
                               sl=dataclasses.replace(cfg.sl, iterations=32))
     return dataclasses.replace(cfg, **kw)

@@ -36,6 +36,9 @@ def test_run_folder_contents(finished_run):
     assert [r["iteration"] for r in ddpg_recs] == [16, 32, 48, 64]
     for key in ("critic_loss", "actor_loss", "q_mean", "explore_reward", "eps", "sigma", "beta"):
         assert key in ddpg_recs[0]
+    evals = [r for r in recs if r["phase"] == "eval"]
+    assert [r["iteration"] for r in evals] == [32, 64]
+    assert all(0 <= r["actor_success"] <= 1 and 0 <= r["wce_success"] <= 1 for r in evals)
     assert any((finished_run / "tb").rglob("events.out.tfevents.*"))
     cfg = train.load_config(finished_run)
     assert cfg == tiny_cfg()
@@ -56,6 +59,12 @@ def test_resume_equals_uninterrupted(finished_run, tmp_path):
     iters = [json.loads(x)["iteration"] for x in (run_dir / "metrics.jsonl").read_text()
              .splitlines() if json.loads(x)["phase"] == "ddpg"]
     assert iters == [16, 32, 48, 64]  # no duplicated lines after the resume
+    evals = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()
+             if json.loads(x)["phase"] == "eval"]
+    assert [r["iteration"] for r in evals] == [32, 64]
+    ref = [json.loads(x) for x in (finished_run / "metrics.jsonl").read_text().splitlines()
+           if json.loads(x)["phase"] == "eval"]
+    assert [r["wce_success"] for r in evals] == [r["wce_success"] for r in ref]
 
 
 def test_seed_keys_match_single_seed_runs():
@@ -145,7 +154,7 @@ def test_kill_minus_9_then_resume_matches(finished_run, tmp_path):
     cfg = tiny_cfg()
     args = [sys.executable, "-m", "wce_mjx.train", "--preset", "smoke", "--run_name", "x",
             "--chunk", "16", "--checkpoint_every", "32", "--ddpg.iterations", "64",
-            "--sl.iterations", "32"]
+            "--sl.iterations", "32", "--eval_every", "32", "--eval_episodes", "1"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     # run in a copy of the runs folder: point RUNS at tmp via a path-style run name
     args[args.index("x")] = str(run_dir)
@@ -169,3 +178,21 @@ def test_kill_minus_9_then_resume_matches(finished_run, tmp_path):
 def test_config_validation_messages():
     with pytest.raises(ConfigError, match="ddpg.prefill"):
         TrainConfig(ddpg=DDPGConfig(prefill=2000)).validate()
+
+
+def test_export_then_load_without_checkpoints(finished_run, tmp_path):
+    """--export keeps only the parameters; a run folder with just config + export evaluates."""
+    import shutil
+
+    assert train.main(["--export", str(finished_run)]) == 0
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    shutil.copy(finished_run / "config.json", moved / "config.json")
+    shutil.copytree(finished_run / train.EXPORT, moved / train.EXPORT)
+    size = sum(f.stat().st_size for f in (moved / train.EXPORT).rglob("*") if f.is_file())
+    full = sum(f.stat().st_size for f in (finished_run / "checkpoints").rglob("*") if f.is_file())
+    assert size < full / 2
+    a, b = train.load_params(finished_run), train.load_params(moved)
+    for k in ("actor", "critic", "sl"):
+        for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -228,6 +228,12 @@ class TrainConfig:
     chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk
     checkpoint_every: int = 5_000  # iterations; also at the end and on Ctrl-C
     train_sl: bool = True
+    # progress evaluation during DDPG: every eval_every iterations (0 = never), the success of
+    # the actor alone and of DDPG-WCE on eval_episodes held-out placements of each training
+    # block (placements never used for training or for the final evaluation); logged as
+    # phase "eval" in metrics.jsonl (sample-efficiency curves)
+    eval_every: int = 0
+    eval_episodes: int = 20
     env: EnvConfig = EnvConfig()
     net: NetworkConfig = NetworkConfig()
     ddpg: DDPGConfig = DDPGConfig()
@@ -249,6 +255,10 @@ class TrainConfig:
         _check(self.checkpoint_every >= 1 and self.checkpoint_every % self.chunk == 0,
                f"{p}checkpoint_every",
                f"must be a positive multiple of chunk ({self.chunk}), got {self.checkpoint_every}")
+        _check(self.eval_every >= 0 and self.eval_every % self.chunk == 0, f"{p}eval_every",
+               f"must be 0 or a positive multiple of chunk ({self.chunk}), got {self.eval_every}")
+        _check(self.eval_episodes >= 1, f"{p}eval_episodes",
+               f"must be >= 1, got {self.eval_episodes}")
         _check(self.sl.iterations % self.chunk == 0, f"{p}sl.iterations",
                f"must be a multiple of chunk ({self.chunk}), got {self.sl.iterations}")
 

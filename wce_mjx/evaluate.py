@@ -131,7 +131,6 @@ class Evaluator:
     def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
                  mesh: Any = None):
         self.env, self.nets, self.params, self.cfg, self.mesh = env, nets, params, cfg, mesh
-        self.seeds = int(jax.tree_util.tree_leaves(params["actor"])[0].shape[0])
         self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
         self._grasp = jax.jit(jax.vmap(env.grasp))
 
@@ -155,7 +154,7 @@ class Evaluator:
         scfg = search_config(cfg.search, approach)
         key = jax.random.PRNGKey(cfg.search_seed)
         out = []
-        for s in range(self.seeds):
+        for s in range(actor.shape[0]):
             critic = jax.tree_util.tree_map(lambda x, s=s: x[s], self.params["critic"])
             a = _chunked(lambda o, m, critic=critic: search.search_critic(
                 self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,

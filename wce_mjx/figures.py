@@ -116,7 +116,7 @@ def training_curves(run_dir: Path, path: Path) -> list[str]:
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x]
     panels = [("ddpg", "critic_loss"), ("ddpg", "actor_loss"), ("ddpg", "q_mean"),
               ("ddpg", "explore_reward"), ("ddpg", "eps"), ("ddpg", "sigma"), ("ddpg", "beta"),
-              ("sl", "sl_loss")]
+              ("eval", "actor_success"), ("eval", "wce_success"), ("sl", "sl_loss")]
     panels = [p for p in panels if any(r["phase"] == p[0] and p[1] in r for r in recs)]
     cols = 4
     rows = (len(panels) + cols - 1) // cols

@@ -45,7 +45,7 @@ def _smoke() -> TrainConfig:
     from wce_mjx.config import CameraConfig
 
     return TrainConfig(
-        preset="smoke", seeds=1, chunk=32, checkpoint_every=64,
+        preset="smoke", seeds=1, chunk=32, checkpoint_every=64, eval_every=64, eval_episodes=1,
         env=EnvConfig(camera=CameraConfig(image_size=32)),
         ddpg=DDPGConfig(iterations=128, batch_size=32, buffer_size=128, prefill=32, num_envs=8,
                         per_beta_iters=64, eps_iters=64, sigma_iters=64),
@@ -67,6 +67,7 @@ class Phase:
     init: Callable[[jax.Array], Any]  # keys [S, 2] -> state (leading seed axis)
     chunk: Callable[[Any], tuple[Any, dict[str, jax.Array]]]  # state -> (state, metrics)
     loss_keys: tuple[str, ...]
+    progress: Callable[[Any], dict[str, np.ndarray]] | None = None  # state -> rates [S]
 
 
 @functools.lru_cache(maxsize=8)
@@ -85,13 +86,37 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     rounds = cfg.chunk // cfg.ddpg.num_envs
     phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
                     jax.jit(jax.vmap(lambda s: trainer.chunk(s, rounds)), donate_argnums=0),
-                    ("critic_loss", "actor_loss"))]
+                    ("critic_loss", "actor_loss"),
+                    progress_evaluator(cfg, env, nets) if cfg.eval_every else None)]
     if cfg.train_sl:
         sl_trainer = sl.make_sl_trainer(cfg.sl, nets, env)
         phases.append(Phase("sl", cfg.sl.iterations, jax.jit(jax.vmap(sl_trainer.init)),
                             jax.jit(jax.vmap(lambda s: sl_trainer.chunk(s, cfg.chunk)),
                                     donate_argnums=0), ("sl_loss",)))
     return env, nets, phases
+
+
+PROGRESS_PLACEMENT_SEED = 31_337  # held-out placements for progress evaluation
+
+
+def progress_evaluator(cfg: TrainConfig, env: Any, nets: Any
+                       ) -> Callable[[Any], dict[str, np.ndarray]]:
+    """state -> {'actor_success', 'wce_success'} [S] on held-out placements of the training
+    blocks (a placement seed that neither training nor `wce_mjx.evaluate` uses)."""
+    from wce_mjx import blocks, evaluate
+    from wce_mjx.config import EvalConfig
+
+    ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
+    episodes = evaluate.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+
+    ev = evaluate.Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
+
+    def progress(state: Any) -> dict[str, np.ndarray]:
+        ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
+        return {f"{name}_success": ev.outcomes(ev.actions(a, episodes), episodes).mean(axis=1)
+                for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE"))}
+
+    return progress
 
 
 def seed_keys(cfg: TrainConfig, phase: str) -> jax.Array:
@@ -118,7 +143,8 @@ class Logger:
         keep = []
         for line in self.path.read_text().splitlines():
             rec = json.loads(line)
-            if rec["phase"] != phase or rec["iteration"] <= iteration:
+            mine = rec["phase"] == phase or (phase == "ddpg" and rec["phase"] == "eval")
+            if not mine or rec["iteration"] <= iteration:
                 keep.append(line)
         self.path.write_text("".join(k + "\n" for k in keep))
 
@@ -221,6 +247,8 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
                           f"(seeds {bad_seeds}); stopped. Last good checkpoint: "
                           f"{ckpt_dir / str(good) if good is not None else 'none'}")
         logger.log(phase.name, it, seeds, metrics)
+        if phase.progress is not None and cfg.eval_every and it % cfg.eval_every == 0:
+            logger.log("eval", it, seeds, phase.progress(state))
         last = {k: [float(x) for x in v] for k, v in metrics.items()}
         bar.update(cfg.chunk)
         bar.set_postfix({k: f"{np.mean(v):.3g}" for k, v in list(metrics.items())[:4]})
@@ -288,22 +316,50 @@ def resolve_run(name: str) -> Path:
     raise ConfigError(f"run folder {name!r} not found (looked in . and {RUNS})")
 
 
+EXPORT = "export"  # run-folder subfolder with the final parameters alone (no replay, no optimiser)
+
+
+def _params_of(phase: str, state: Any) -> dict[str, Any]:
+    if phase == "ddpg":
+        return {"actor": state.agent.actor, "critic": state.agent.critic}
+    return {"sl": state.params}
+
+
 def load_params(run_dir: Path) -> dict[str, Any]:
-    """Trained parameters of a finished run (leading seed axis): {'actor', 'critic', 'sl'}."""
+    """Trained parameters of a run (leading seed axis): {'actor', 'critic', 'sl'} plus
+    'config' and 'nets'. Read from the checkpoints, or, where a phase has none, from the
+    run's `export/` folder (`--export`: parameters alone, small enough to move between
+    machines)."""
     cfg = load_config(run_dir)
     _, nets, phases = build(cfg)
     out: dict[str, Any] = {"config": cfg, "nets": nets}
     for phase in phases:
         abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
-        step, state = checkpoints.restore(run_dir / "checkpoints" / phase.name, abstract)
-        if step < phase.iterations:
-            print(f"warning: {phase.name} checkpoint is at iteration {step} of "
-                  f"{phase.iterations} (run not finished)", file=sys.stderr)
-        if phase.name == "ddpg":
-            out["actor"], out["critic"] = state.agent.actor, state.agent.critic
+        ck = run_dir / "checkpoints" / phase.name
+        if checkpoints.latest_step(ck) is None and (run_dir / EXPORT / phase.name).exists():
+            want = jax.eval_shape(lambda s, n=phase.name: _params_of(n, s), abstract)
+            step, params = checkpoints.restore(run_dir / EXPORT / phase.name, want)
         else:
-            out["sl"] = state.params
+            step, state = checkpoints.restore(ck, abstract)
+            params = _params_of(phase.name, state)
+        if step < phase.iterations:
+            print(f"warning: {phase.name} parameters are at iteration {step} of "
+                  f"{phase.iterations} (run not finished)", file=sys.stderr)
+        out.update(params)
     return out
+
+
+def export_params(run_dir: Path) -> Path:
+    """Write the newest parameters of every phase to `<run>/export/<phase>/` (Orbax, no
+    replay buffer or optimiser state: ~15 MB per 5 seeds and network) and return the folder."""
+    cfg = load_config(run_dir)
+    _, _, phases = build(cfg)
+    for phase in phases:
+        abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
+        step, state = checkpoints.restore(run_dir / "checkpoints" / phase.name, abstract)
+        checkpoints.save(run_dir / EXPORT / phase.name, step, _params_of(phase.name, state),
+                         keep=1)
+    return run_dir / EXPORT
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -319,11 +375,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", metavar="RUN",
                         help="continue a stopped run (folder name under experiments/runs/, a "
                              "path, or 'latest'); takes its config from the run folder")
+    parser.add_argument("--export", metavar="RUN",
+                        help="write a run's final parameters alone to <run>/export/ (for "
+                             "evaluating on another machine) and exit")
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
     sharding.add_device_args(parser)
     cli.add_config_args(parser, TrainConfig, skip=("preset",))
     args = parser.parse_args(argv)
     sharding.setup(args)
+    if args.export:
+        try:
+            print(f"exported to {export_params(resolve_run(args.export))}")
+        except (ConfigError, checkpoints.CheckpointError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        return 0
     try:
         given = cli.overrides(args, TrainConfig, skip=("preset",))
         if args.resume:
