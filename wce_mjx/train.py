@@ -107,11 +107,13 @@ def progress_evaluator(cfg: TrainConfig, env: Any, nets: Any
     from wce_mjx.config import EvalConfig
 
     ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
-    episodes = evaluate.make_episodes(env, ecfg, blocks.TRAIN_IDS)
-
     ev = evaluate.Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
+    cache: dict[str, Any] = {}
 
     def progress(state: Any) -> dict[str, np.ndarray]:
+        if "episodes" not in cache:  # rendered on first use, not when the run is built
+            cache["episodes"] = evaluate.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+        episodes = cache["episodes"]
         ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
         return {f"{name}_success": ev.outcomes(ev.actions(a, episodes), episodes).mean(axis=1)
                 for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE"))}
