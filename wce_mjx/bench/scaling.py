@@ -55,23 +55,14 @@ def train_rate(devices: int, seeds: int, quick: bool, reps: int) -> tuple[float,
         cfg = dataclasses.replace(cfg, chunk=16, env=EnvConfig(camera=CameraConfig(
             image_size=32)), ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32,
                                               num_envs=8))
+    from wce_mjx.bench.train import time_phase
+
     _, _, phases = train.build(cfg)
-    phase = phases[0]
     keys = train.seed_keys(cfg, "ddpg")
     if devices > 1:
         keys = sharding.shard_batch(keys, sharding.make_mesh(devices))
-    state = jax.block_until_ready(phase.init(keys))
-    t0 = time.perf_counter()
-    state, m = phase.chunk(state)
-    jax.block_until_ready(m)
-    compile_s = time.perf_counter() - t0
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        state, m = phase.chunk(state)
-        jax.block_until_ready(m)
-        ts.append(time.perf_counter() - t0)
-    return cfg.chunk / sorted(ts)[len(ts) // 2], compile_s
+    _, compile_s, dt = time_phase(phases[0], keys, reps)
+    return cfg.chunk / dt, compile_s
 
 
 def eval_rate(devices: int, episodes: int, quick: bool) -> tuple[float, float]:

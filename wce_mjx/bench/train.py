@@ -22,26 +22,31 @@ from wce_mjx.bench.report import DEFAULT_OUT, record
 from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, NetworkConfig, SLConfig, TrainConfig
 
 
+def time_phase(phase: Any, keys: jax.Array, reps: int) -> tuple[float, float, float]:
+    """(init_s, first-chunk compile_s, median steady chunk s) of a training phase."""
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(phase.init(keys))
+    init_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, m = phase.chunk(state)
+    jax.block_until_ready(m)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        state, m = phase.chunk(state)
+        jax.block_until_ready(m)
+        times.append(time.perf_counter() - t0)
+    return init_s, compile_s, sorted(times)[len(times) // 2]
+
+
 def _variant(cfg: TrainConfig, reps: int) -> list[dict[str, Any]]:
     from wce_mjx import train
 
     rows = []
     _, _, phases = train.build(cfg)
     for phase in phases:
-        t0 = time.perf_counter()
-        state = jax.block_until_ready(phase.init(train.seed_keys(cfg, phase.name)))
-        init_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        state, m = phase.chunk(state)
-        jax.block_until_ready(m)
-        compile_s = time.perf_counter() - t0
-        times = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            state, m = phase.chunk(state)
-            jax.block_until_ready(m)
-            times.append(time.perf_counter() - t0)
-        dt = sorted(times)[len(times) // 2]
+        init_s, compile_s, dt = time_phase(phase, train.seed_keys(cfg, phase.name), reps)
         its = cfg.chunk / dt
         rows.append({"phase": phase.name, "seeds": cfg.seeds, "dtype": cfg.net.compute_dtype,
                      "num_envs": cfg.ddpg.num_envs, "batch": cfg.ddpg.batch_size,
