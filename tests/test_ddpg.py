@@ -147,7 +147,7 @@ def test_bad_settings_rejected_before_compile():
 def test_pendulum_v1_gymnax():
     """The DDPG core on a peer environment: gymnax Pendulum-v1, mean return > -250.
 
-    Measured on 2 CPU cores: about -145 after 6,000 iterations (~1 minute)."""
+    Measured on 2 CPU cores: -137 after 6,000 iterations (~20 s)."""
     from wce_mjx.tasks import PendulumTask
 
     task = PendulumTask()

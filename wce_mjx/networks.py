@@ -91,12 +91,18 @@ class CriticHead(nn.Module):
     """
 
     hidden: Sequence[int]
+    feature_dim: int  # F, to initialise the split first layer exactly as one Dense on [h; a]
+    action_dim: int  # A
     dtype: Any = jnp.float32
 
     def setup(self) -> None:
         dense = lambda n, **kw: nn.Dense(n, dtype=self.dtype, param_dtype=jnp.float32, **kw)  # noqa: E731
-        self.in_h = dense(self.hidden[0])
-        self.in_a = dense(self.hidden[0], use_bias=False)
+        # flax's default (LeCun normal) on a Dense over [h; a] draws every kernel entry with
+        # variance 1 / (F + A); the two parts keep that variance despite their own fan-ins.
+        fan = self.feature_dim + self.action_dim
+        part = lambda n: nn.initializers.variance_scaling(n / fan, "fan_in", "truncated_normal")  # noqa: E731
+        self.in_h = dense(self.hidden[0], kernel_init=part(self.feature_dim))
+        self.in_a = dense(self.hidden[0], use_bias=False, kernel_init=part(self.action_dim))
         self.layers = [dense(n) for n in self.hidden[1:]]
         self.out = dense(1)
 
@@ -211,10 +217,13 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
         trunk = FlatTrunk()
     else:
         raise ValueError(f"obs_shape must be [S, S, C] or [D], got {obs_shape}")
+    example = jnp.zeros((1, *obs_shape), jnp.uint8 if len(obs_shape) == 3 else jnp.float32)
+    feature_dim = int(jax.eval_shape(lambda: trunk.init_with_output(
+        jax.random.PRNGKey(0), example)[0]).shape[-1])
     return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
                     critic_output=critic_output, trunk=trunk,
                     actor_head=MLPHead(config.hidden, action_dim, dtype),
-                    critic_head=CriticHead(tuple(config.hidden), dtype))
+                    critic_head=CriticHead(tuple(config.hidden), feature_dim, action_dim, dtype))
 
 
 def param_count(params: Params) -> int:
