@@ -173,9 +173,3 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
             rows.append(row)
             record("camera", rows, out)  # keep what is measured if the machine goes away
     return rows
-
-
-if __name__ == "__main__":
-    import sys
-
-    run(quick="--full" not in sys.argv, out=DEFAULT_OUT)

@@ -133,13 +133,3 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
         print(f"{r['variant']:58s} {r['ms']:10.3f} ms {r['states_per_s']:12.0f} states/s "
               f"x{r['ratio_vs_forward']:7.2f} fwd  compile {r['compile_s']:.1f} s")
     return rows
-
-
-if __name__ == "__main__":
-    import argparse
-
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    a = p.parse_args()
-    run(a.quick, a.out)

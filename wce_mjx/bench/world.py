@@ -137,13 +137,3 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict]:
     print(f"mjx mixed batch {sizes[-1]}: {r['episodes_per_s']:,.0f} episodes/s", flush=True)
     record("world", rows, out)
     return rows
-
-
-if __name__ == "__main__":
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    a = ap.parse_args()
-    run(a.quick, a.out)
