@@ -226,6 +226,11 @@ class TrainConfig:
     seeds: int = 1
     run_name: str = ""  # folder under experiments/runs/ ("" = preset + timestamp)
     chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk
+    # seeds computed side by side with vmap (0 = all of them); the rest of the seeds run one
+    # group after another inside the same compiled program (lax.map with batch_size). vmap
+    # over parameters turns every convolution into a grouped one, which GPUs run slowly:
+    # `make bench` (train) measures both. Results agree either way (up to float rounding).
+    seed_vmap: int = 0
     checkpoint_every: int = 5_000  # iterations; also at the end and on Ctrl-C
     train_sl: bool = True
     # progress evaluation during DDPG: every eval_every iterations (0 = never), the success of
@@ -248,6 +253,10 @@ class TrainConfig:
         _check(self.seeds >= 1, f"{p}seeds", f"must be >= 1, got {self.seeds}")
         _check(self.seed >= 0, f"{p}seed", f"must be >= 0, got {self.seed}")
         _check(self.chunk >= 1, f"{p}chunk", f"must be >= 1, got {self.chunk}")
+        _check(0 <= self.seed_vmap <= self.seeds and (self.seed_vmap == 0
+                                                      or self.seeds % self.seed_vmap == 0),
+               f"{p}seed_vmap", f"must be 0 (all) or a divisor of seeds ({self.seeds}), "
+               f"got {self.seed_vmap}")
         _check(self.chunk % self.ddpg.num_envs == 0, f"{p}chunk",
                f"must be a multiple of ddpg.num_envs ({self.ddpg.num_envs}), got {self.chunk}")
         _check(self.ddpg.iterations % self.chunk == 0, f"{p}ddpg.iterations",

@@ -70,6 +70,15 @@ class Phase:
     progress: Callable[[Any], dict[str, np.ndarray]] | None = None  # state -> rates [S]
 
 
+def over_seeds(fn: Callable[[Any], Any], seeds: int, seed_vmap: int) -> Callable[[Any], Any]:
+    """fn on one seed's pytree -> fn on pytrees with a leading seed axis [S, ...]: vmapped
+    over all S seeds (seed_vmap 0 or >= S), else seed_vmap seeds at a time, one group after
+    another (lax.map), in one program."""
+    if seed_vmap == 0 or seed_vmap >= seeds:
+        return jax.vmap(fn)
+    return lambda xs: jax.lax.map(fn, xs, batch_size=seed_vmap)
+
+
 @functools.lru_cache(maxsize=8)
 def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     """Env, networks and the phases of a run (nothing is compiled here; cached per config, so
@@ -84,14 +93,15 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
     trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
     rounds = cfg.chunk // cfg.ddpg.num_envs
-    phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
-                    jax.jit(jax.vmap(lambda s: trainer.chunk(s, rounds)), donate_argnums=0),
+    seeds = functools.partial(over_seeds, seeds=cfg.seeds, seed_vmap=cfg.seed_vmap)
+    phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(seeds(trainer.init)),
+                    jax.jit(seeds(lambda s: trainer.chunk(s, rounds)), donate_argnums=0),
                     ("critic_loss", "actor_loss"),
                     progress_evaluator(cfg, env, nets) if cfg.eval_every else None)]
     if cfg.train_sl:
         sl_trainer = sl.make_sl_trainer(cfg.sl, nets, env)
-        phases.append(Phase("sl", cfg.sl.iterations, jax.jit(jax.vmap(sl_trainer.init)),
-                            jax.jit(jax.vmap(lambda s: sl_trainer.chunk(s, cfg.chunk)),
+        phases.append(Phase("sl", cfg.sl.iterations, jax.jit(seeds(sl_trainer.init)),
+                            jax.jit(seeds(lambda s: sl_trainer.chunk(s, cfg.chunk)),
                                     donate_argnums=0), ("sl_loss",)))
     return env, nets, phases
 
@@ -203,10 +213,11 @@ class NaNLoss(RuntimeError):
 
 def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
               interrupt: _Interrupt, max_chunks: int | None = None,
-              mesh: Any = None) -> tuple[Any, dict]:
+              mesh: Any = None, deadline: float | None = None) -> tuple[Any, dict]:
     """Train one phase to completion (or until interrupted) -> (state, summary).
 
-    With a device mesh, the seed axis of the state is split over its devices.
+    With a device mesh, the seed axis of the state is split over its devices. Past `deadline`
+    (a time.time() value) the phase saves a checkpoint after the current chunk and stops.
     """
     from tqdm import tqdm
 
@@ -254,8 +265,11 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         last = {k: [float(x) for x in v] for k, v in metrics.items()}
         bar.update(cfg.chunk)
         bar.set_postfix({k: f"{np.mean(v):.3g}" for k, v in list(metrics.items())[:4]})
-        stop = interrupt.requested or (max_chunks is not None and chunks >= max_chunks)
-        if it % cfg.checkpoint_every == 0 or it >= phase.iterations or interrupt.requested:
+        late = deadline is not None and time.time() > deadline and it < phase.iterations
+        stop = (interrupt.requested or late
+                or (max_chunks is not None and chunks >= max_chunks))
+        if (it % cfg.checkpoint_every == 0 or it >= phase.iterations or interrupt.requested
+                or late):
             checkpoints.save(ckpt_dir, it, state)
         if stop:
             break
@@ -265,11 +279,14 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
 
 
 def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
-          devices: int | None = None) -> dict:
+          devices: int | None = None, time_limit_s: float | None = None) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
 
     devices: how many devices share the seeds (default: the most that divide cfg.seeds).
+    time_limit_s: stop (with a checkpoint, resumable) after the first chunk that ends past
+    this many seconds from now.
     """
+    deadline = None if time_limit_s is None else time.time() + time_limit_s
     cfg.validate()
     mesh = sharding.mesh_for(devices, cfg.seeds, "seeds")
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -285,7 +302,8 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     try:
         with _Interrupt() as interrupt:
             for phase in phases:
-                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks, mesh)
+                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks, mesh,
+                                 deadline)
                 summary["phases"][phase.name] = s
                 if interrupt.requested or s["iteration"] < phase.iterations:
                     summary["stopped"] = True
@@ -367,7 +385,7 @@ def export_params(run_dir: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m wce_mjx.train",
-        description="Train DDPG (all seeds in one vmapped program) and the SL baseline on the "
+        description="Train DDPG (all seeds in one compiled program) and the SL baseline on the "
                     "grasping world. Any config field can be overridden, e.g. "
                     "--ddpg.batch_size 64 --env.camera.image_size 64.")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
@@ -380,6 +398,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--export", metavar="RUN",
                         help="write a run's final parameters alone to <run>/export/ (for "
                              "evaluating on another machine) and exit")
+    parser.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+                        help="stop after the first chunk that ends past MIN minutes of "
+                             "wall-clock, with a checkpoint; continue later with --resume (for "
+                             "job slots of fixed length)")
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
     sharding.add_device_args(parser)
     cli.add_config_args(parser, TrainConfig, skip=("preset",))
@@ -392,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 1
         return 0
+    if args.time_limit is not None and args.time_limit <= 0:
+        parser.error(f"--time-limit must be > 0 minutes, got {args.time_limit}")
     try:
         given = cli.overrides(args, TrainConfig, skip=("preset",))
         if args.resume:
@@ -412,7 +436,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     print(f"run folder: {run_dir}")
     try:
-        summary = train(cfg, run_dir, args.max_chunks, args.devices)
+        summary = train(cfg, run_dir, args.max_chunks, args.devices,
+                        None if args.time_limit is None else 60.0 * args.time_limit)
     except (checkpoints.CheckpointError, NaNLoss) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
