@@ -67,6 +67,22 @@ def test_resume_equals_uninterrupted(finished_run, tmp_path):
     assert [r["wce_success"] for r in evals] == [r["wce_success"] for r in ref]
 
 
+def test_time_limit_stops_with_a_checkpoint_then_resume_finishes(finished_run, tmp_path):
+    run_dir = tmp_path / "timed"
+    summary = train.train(tiny_cfg(), run_dir, time_limit_s=0.0)
+    assert summary.get("stopped")
+    assert summary["phases"]["ddpg"]["iteration"] == 16  # the first chunk, then stopped
+    assert checkpoints.latest_step(run_dir / "checkpoints" / "ddpg") == 16
+    assert not (run_dir / "summary.json").exists()
+    summary = train.train(tiny_cfg(), run_dir)
+    assert not summary.get("stopped")
+    a = train.load_params(run_dir)
+    b = train.load_params(finished_run)
+    for x, y in zip(jax.tree_util.tree_leaves(a["actor"]), jax.tree_util.tree_leaves(b["actor"]),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_seed_keys_match_single_seed_runs():
     many = train.seed_keys(tiny_cfg(seed=3, seeds=3), "ddpg")
     for i in range(3):
@@ -110,6 +126,8 @@ def _main_error(capsys, argv):
     (["--ddpg.num_envs", "0"], "ddpg.num_envs"),
     (["--env.camera.image_size", "0"], "env.camera.image_size"),
     (["--seeds", "0"], "seeds"),
+    (["--seeds", "4", "--seed_vmap", "3"], "seed_vmap"),
+    (["--time-limit", "0"], "--time-limit"),
     (["--chunk", "333"], "chunk"),
     (["--preset", "nope"], "preset"),
     (["--ddpg.no_such_field", "1"], "ddpg.no_such_field"),

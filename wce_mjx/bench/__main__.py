@@ -22,7 +22,7 @@ from pathlib import Path
 from wce_mjx.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
-EXTRA = ("scaling",)  # by name only: 1, 2, 4, 8 devices (a multi-GPU machine)
+EXTRA = ("scaling", "overhead")  # by name only: multi-GPU scaling; training time breakdown
 
 
 def main(argv: list[str] | None = None) -> int:
