@@ -7,6 +7,8 @@
 #   bash experiments/reproduce.sh all   [train flags]   # everything in one go
 #   bash experiments/reproduce.sh train [train flags]   # stage 1: train, export the parameters
 #   bash experiments/reproduce.sh eval                  # stage 2: evaluate an exported run
+# Train flags pass through to `python -m wce_mjx.train`, e.g. `--time-limit 6` (stop with a
+# checkpoint after 6 minutes and evaluate what there is) or `--seeds 1`.
 #
 # Results: experiments/results/paper/ (and, when $OUT is set, as one archive $OUT/paper.tar.gz
 # plus $OUT/run.tar with the run's config, metrics and exported parameters, ~45 MB for 5 seeds).
@@ -40,17 +42,21 @@ d.setdefault("stages", {})[name] = {"wall_s": secs, **provenance()}
 json.dump(d, open(path, "w"), indent=2)
 PYEOF
 }
-run_stage() {  # run_stage NAME CMD...
+run_stage() {  # run_stage NAME CMD...  (exit status 130 = stopped by --time-limit: go on)
   local name=$1; shift
-  local t0; t0=$(date +%s)
+  local t0 rc=0; t0=$(date +%s)
   echo "== $name: $*"
-  "$@"
+  "$@" || rc=$?
   stamp "$name" "$(( $(date +%s) - t0 ))"
+  if [ "$rc" = 130 ]; then echo "== $name stopped early (resumable): $RUN is not finished"
+  elif [ "$rc" != 0 ]; then exit "$rc"; fi
 }
 if [ "$stage" = all ] || [ "$stage" = train ]; then
   run_stage train $PY -m wce_mjx.train --preset paper --seeds 5 --run_name "$RUN" \
     --eval_every 5000 --eval_episodes 20 "$@"
   run_stage export $PY -m wce_mjx.train --export "$RUN"
+  cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
+  [ -f "experiments/runs/$RUN/summary.json" ] && cp "experiments/runs/$RUN/summary.json" "$RES/"
   if [ -n "${OUT:-}" ]; then
     tar -C experiments/runs -cf "$OUT/run.tar" "$RUN/config.json" "$RUN/metrics.jsonl" \
       "$RUN/summary.json" "$RUN/export"
@@ -59,10 +65,14 @@ fi
 if [ "$stage" = all ] || [ "$stage" = eval ]; then
   # shellcheck disable=SC2086
   run_stage evaluate $PY -m wce_mjx.evaluate --run "$RUN" --out "$RES" $EVAL_ARGS
+  run_stage figures $PY -m wce_mjx.figures --run "$RUN" --out "$RES"  # before the ablation
   # shellcheck disable=SC2086
   run_stage ablate $PY -m wce_mjx.ablate --run "$RUN" --out "$RES" $EVAL_ARGS
-  run_stage figures $PY -m wce_mjx.figures --run "$RUN" --out "$RES"
+  run_stage figures $PY -m wce_mjx.figures --run "$RUN" --out "$RES"  # now with Figs. 4, 5
   cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
-  if [ -n "${OUT:-}" ]; then tar -czf "$OUT/paper.tar.gz" "$RES"; fi
+  case "$RES" in  # RES may already lie under $OUT (results come back even if cut short)
+    "${OUT:-/nonexistent}"*) ;;
+    *) if [ -n "${OUT:-}" ]; then tar -czf "$OUT/paper.tar.gz" "$RES"; fi ;;
+  esac
 fi
 echo "done: $RES"

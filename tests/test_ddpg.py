@@ -110,6 +110,12 @@ def test_actor_loss_ascends_the_critic():
     assert float(q1.mean()) > float(q0.mean())
 
 
+def test_prefill_not_a_multiple_of_num_envs_fills_exactly():
+    tr = _trainer(dataclasses.replace(SMALL, prefill=6))  # 1 round of 4, then 2 of 4
+    state = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    assert int(state.replay.size) == 6 and int(state.replay.insert) == 6
+
+
 def test_chunk_runs_and_counts_iterations():
     tr = _trainer()
     state = jax.jit(tr.init)(jax.random.PRNGKey(0))
@@ -150,7 +156,7 @@ def test_bad_settings_rejected_before_compile():
     with pytest.raises(ConfigError, match="batch_size"):
         _trainer(dataclasses.replace(SMALL, batch_size=65))
     with pytest.raises(ConfigError, match="prefill"):
-        _trainer(dataclasses.replace(SMALL, prefill=6))
+        _trainer(dataclasses.replace(SMALL, prefill=65))
     with pytest.raises(ConfigError, match="actor_lr"):
         _trainer(dataclasses.replace(SMALL, actor_lr=0.0))
     with pytest.raises(ConfigError, match="num_envs"):

@@ -88,6 +88,11 @@ class NetworkConfig:
     stride: int = 2
     hidden: tuple[int, ...] = (300, 200)
     compute_dtype: str = "float32"  # "float32" or "bfloat16" (params stay float32)
+    # how the conv layers' gradients are built: "explicit" writes both as canonical
+    # convolutions (wce_mjx.networks.conv_same); "xla" leaves them to autodiff, whose
+    # weight-gradient convolutions XLA:CPU runs ~15x slower inside lax.scan/while loops
+    # (jax-ml/jax#12868), i.e. inside every training chunk. Same values either way.
+    conv_grad: str = "explicit"
 
     def validate(self, prefix: str = "net") -> None:
         _check(len(self.channels) == len(self.kernels) and len(self.channels) >= 1,
@@ -98,6 +103,8 @@ class NetworkConfig:
         _check(all(h > 0 for h in self.hidden), f"{prefix}.hidden", "must be positive")
         _check(self.compute_dtype in ("float32", "bfloat16"), f"{prefix}.compute_dtype",
                f"must be 'float32' or 'bfloat16', got {self.compute_dtype!r}")
+        _check(self.conv_grad in ("explicit", "xla"), f"{prefix}.conv_grad",
+               f"must be 'explicit' or 'xla', got {self.conv_grad!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,7 +149,8 @@ class DDPGConfig:
     batch_size: int = 256
     buffer_size: int = 1024
     prefill: int = 512  # uniform-random transitions in the buffer before training starts
-    num_envs: int = 32  # worlds collecting in parallel, every num_envs iterations (1 = paper)
+    # worlds collecting in parallel, every num_envs iterations (1 = paper); README says why 200
+    num_envs: int = 200
     actor_lr: float = 1e-3
     critic_lr: float = 1e-3
     l2: float = 1e-4  # L2 regularisation coefficient (added to the gradient, as Adam + L2)
@@ -195,8 +203,6 @@ class DDPGConfig:
                f"prefill ({self.prefill}) must not exceed buffer_size ({self.buffer_size})")
         _check(self.batch_size <= self.buffer_size, f"{prefix}.batch_size",
                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})")
-        _check(self.prefill % self.num_envs == 0, f"{prefix}.prefill",
-               f"prefill ({self.prefill}) must be a multiple of num_envs ({self.num_envs})")
         _check(self.num_envs <= self.buffer_size, f"{prefix}.num_envs",
                f"num_envs ({self.num_envs}) must not exceed buffer_size ({self.buffer_size})")
 

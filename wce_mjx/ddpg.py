@@ -307,8 +307,13 @@ class Trainer:
             carry, tr = self.collect(s, k, uniform)
             return s.replace(carry=carry, replay=replay_lib.add(s.replay, tr)), None
 
-        rounds = cfg.prefill // cfg.num_envs
-        state, _ = jax.lax.scan(fill, state, jax.random.split(k_fill, rounds))
+        rounds, rest = divmod(cfg.prefill, cfg.num_envs)
+        keys = jax.random.split(k_fill, rounds + 1)
+        state, _ = jax.lax.scan(fill, state, keys[:rounds])
+        if rest:  # a last, partial round: keep the first `rest` of num_envs grasps
+            carry, tr = self.collect(state, keys[rounds], uniform)
+            tr = jax.tree_util.tree_map(lambda x: x[:rest], tr)
+            state = state.replace(carry=carry, replay=replay_lib.add(state.replay, tr))
         return state
 
     def _example_transition(self, carry: Any) -> Transition:

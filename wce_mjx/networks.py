@@ -35,6 +35,71 @@ from wce_mjx.config import NetworkConfig
 
 Params = Any  # a pytree of arrays
 
+_DN = ("NHWC", "HWIO", "NHWC")
+
+
+def _same_pads(size: int, k: int, s: int) -> tuple[int, int, int]:
+    """(output size, low pad, high pad) of a SAME convolution along one axis."""
+    out = -(-size // s)
+    p = max((out - 1) * s + k - size, 0)
+    return out, p // 2, p - p // 2
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def conv_same(x: jax.Array, w: jax.Array, stride: int) -> jax.Array:
+    """SAME convolution, x [B, H, W, I] (NHWC), w [kh, kw, I, O] (HWIO), stride s -> [B, Ho,
+    Wo, O]; its gradients are written as canonical convolutions (batch-spatial-feature
+    layouts, explicit transposes), which XLA compiles well inside loops too."""
+    return jax.lax.conv_general_dilated(x, w, (stride, stride), "SAME", dimension_numbers=_DN)
+
+
+def _conv_same_fwd(x, w, stride):
+    return conv_same(x, w, stride), (x, w)
+
+
+def _conv_same_bwd(s, res, dy):
+    x, w = res
+    kh, kw = w.shape[:2]
+    (ho, lh, _), (wo, lw, _) = _same_pads(x.shape[1], kh, s), _same_pads(x.shape[2], kw, s)
+    # dw[i, j, c, o] = sum_{b, y, z} xpad[b, s*y + i, s*z + j, c] dy[b, y, z, o]: a conv with
+    # the input channels as its batch and the batch as its features, dy dilated by s.
+    hi_h = (ho - 1) * s + kh - x.shape[1] - lh
+    hi_w = (wo - 1) * s + kw - x.shape[2] - lw
+    dwt = jax.lax.conv_general_dilated(
+        jnp.transpose(x, (3, 1, 2, 0)).astype(dy.dtype), jnp.transpose(dy, (1, 2, 0, 3)),
+        (1, 1), ((lh, hi_h), (lw, hi_w)), rhs_dilation=(s, s), dimension_numbers=_DN)
+    dw = jnp.transpose(dwt, (1, 2, 0, 3)).astype(w.dtype)
+    # dx: dy dilated by s, correlated with the flipped kernel (in/out swapped), padded to H, W
+    wf = jnp.transpose(w[::-1, ::-1], (0, 1, 3, 2)).astype(dy.dtype)
+    pad_h = (kh - 1 - lh, x.shape[1] + lh - (ho - 1) * s - 1)
+    pad_w = (kw - 1 - lw, x.shape[2] + lw - (wo - 1) * s - 1)
+    dx = jax.lax.conv_general_dilated(dy, wf, (1, 1), (pad_h, pad_w), lhs_dilation=(s, s),
+                                      dimension_numbers=_DN).astype(x.dtype)
+    return dx, dw
+
+
+conv_same.defvjp(_conv_same_fwd, _conv_same_bwd)
+
+
+class Conv(nn.Module):
+    """nn.Conv (SAME padding, square kernel and stride, same parameters and initialisers)
+    built on `conv_same`."""
+
+    features: int
+    kernel: int
+    stride: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        w = self.param("kernel", nn.initializers.lecun_normal(),
+                       (self.kernel, self.kernel, x.shape[-1], self.features), jnp.float32)
+        b = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        lead = x.shape[:-3]
+        y = conv_same(x.reshape((-1, *x.shape[-3:])).astype(self.dtype), w.astype(self.dtype),
+                      self.stride)
+        return y.reshape((*lead, *y.shape[1:])) + b.astype(self.dtype)
+
 
 class ConvTrunk(nn.Module):
     """uint8/float [..., S, S, C] image -> float32 [..., F] flattened conv features.
@@ -46,13 +111,17 @@ class ConvTrunk(nn.Module):
     kernels: Sequence[int]
     stride: int
     dtype: Any = jnp.float32
+    conv_grad: str = "explicit"  # NetworkConfig.conv_grad
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         x = obs.astype(self.dtype) / jnp.asarray(255.0, self.dtype)
         for c, k in zip(self.channels, self.kernels, strict=True):
-            x = nn.Conv(c, (k, k), strides=(self.stride, self.stride), padding="SAME",
-                        dtype=self.dtype, param_dtype=jnp.float32)(x)
+            if self.conv_grad == "explicit":
+                x = Conv(c, k, self.stride, self.dtype)(x)
+            else:
+                x = nn.Conv(c, (k, k), strides=(self.stride, self.stride), padding="SAME",
+                            dtype=self.dtype, param_dtype=jnp.float32)(x)
             x = nn.relu(x)
         return x.reshape(x.shape[:-3] + (-1,)).astype(jnp.float32)
 
@@ -212,7 +281,8 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
     obs_shape = tuple(int(s) for s in obs_shape)
     dtype = jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32
     if len(obs_shape) == 3:
-        trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride, dtype)
+        trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
+                                     config.conv_grad)
     elif len(obs_shape) == 1:
         trunk = FlatTrunk()
     else:

@@ -36,12 +36,6 @@ def _median(fn: Any, arg: Any, reps: int) -> float:
 
 
 def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
-    from wce_mjx import sl
-    from wce_mjx.bench.train import _pieces, _synthetic_state
-    from wce_mjx.env import GraspEnv
-    from wce_mjx.networks import make_networks
-    from wce_mjx.tasks import GraspTask
-
     if quick:
         base = TrainConfig(chunk=16, train_sl=True,
                            env=EnvConfig(camera=CameraConfig(image_size=32)),
@@ -62,6 +56,26 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
         print(row, flush=True)
         record("overhead", rows, out)
 
+    for conv_grad in ("explicit", "xla"):
+        _sl_and_updates(dataclasses.replace(base, net=dataclasses.replace(
+            base.net, conv_grad=conv_grad)), reps, add)
+
+    # --- simulation: is the episode latency-bound?
+    for n, seeds in sims:
+        add("simulation: collect num_envs grasps", _collect_s(base, n, seeds, reps), n,
+            num_envs=n, seeds=seeds)
+    return rows
+
+
+def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
+    """SL chunk vs one iteration vs its pieces; one DDPG update alone vs num_envs in a scan."""
+    from wce_mjx import sl
+    from wce_mjx.bench.train import _pieces, _synthetic_state
+    from wce_mjx.env import GraspEnv
+    from wce_mjx.networks import make_networks
+    from wce_mjx.tasks import GraspTask
+
+    cg = {"conv_grad": base.net.conv_grad}
     # --- SL: chunk vs one iteration vs its pieces
     env = GraspEnv(base.env)
     task = GraspTask(env)
@@ -69,11 +83,11 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
     slt = sl.make_sl_trainer(base.sl, nets, env)
     state = jax.jit(slt.init)(jax.random.PRNGKey(0))
     chunk = jax.jit(lambda s: slt.chunk(s, base.chunk)[0])
-    add("sl chunk (lax.scan)", _median(chunk, state, reps), base.chunk, chunk=base.chunk)
+    add("sl chunk (lax.scan)", _median(chunk, state, reps), base.chunk, chunk=base.chunk, **cg)
     one = jax.jit(lambda s: slt.round(s)[0])
-    add("sl one iteration, jitted alone", _median(one, state, reps), 1)
+    add("sl one iteration, jitted alone", _median(one, state, reps), 1, **cg)
     batch = jax.jit(slt.batch)
-    add("sl batch alone (render batch_size scenes)", _median(batch, state.key, reps), 1)
+    add("sl batch alone (render batch_size scenes)", _median(batch, state.key, reps), 1, **cg)
     obs, targets, valid = batch(state.key)
 
     def step(s):
@@ -81,7 +95,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
         upd, _ = slt.tx.update(g, s.opt, s.params)
         return upd
 
-    add("sl gradient + Adam alone (fixed batch)", _median(jax.jit(step), state, reps), 1)
+    add("sl gradient + Adam alone (fixed batch)", _median(jax.jit(step), state, reps), 1, **cg)
 
     # --- DDPG updates: one jitted alone vs num_envs of them in a lax.scan (no simulation)
     cfg = dataclasses.replace(base, seeds=1)
@@ -89,7 +103,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
     agent, replay = jax.jit(lambda k: _synthetic_state(cfg, task, tr, k))(jax.random.PRNGKey(0))
     key, t0 = jax.random.PRNGKey(1), jax.numpy.int32(0)
     upd = jax.jit(lambda ar: tr.update(ar[0], ar[1], key, t0)[:2])
-    add("ddpg one update, jitted alone", _median(upd, (agent, replay), reps), 1)
+    add("ddpg one update, jitted alone", _median(upd, (agent, replay), reps), 1, **cg)
     n = cfg.ddpg.num_envs
 
     def scanned(ar):
@@ -98,13 +112,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
         return jax.lax.scan(body, ar, jax.numpy.arange(n))[0]
 
     add("ddpg num_envs updates in a lax.scan", _median(jax.jit(scanned), (agent, replay), reps),
-        n, num_envs=n)
-
-    # --- simulation: is the episode latency-bound?
-    for n, seeds in sims:
-        add("simulation: collect num_envs grasps", _collect_s(base, n, seeds, reps), n,
-            num_envs=n, seeds=seeds)
-    return rows
+        n, num_envs=n, **cg)
 
 
 def _collect_s(base: TrainConfig, n: int, seeds: int, reps: int) -> float:
