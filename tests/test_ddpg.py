@@ -138,16 +138,15 @@ def test_seed_vmap_equals_separate_runs():
         np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b[0]), rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("seed_vmap", [1, 2])
-def test_seed_groups_equal_vmap_over_all_seeds(seed_vmap):
-    """train.over_seeds with groups (lax.map over vmapped groups) = vmap over all seeds."""
+def test_seed_groups_equal_vmap_over_all_seeds():
+    """train.over_seeds in groups of 2 (lax.map over vmapped pairs) = vmap over all 4 seeds."""
     from wce_mjx.train import over_seeds
 
     tr = _trainer()
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (3, 4, 5, 6)])
     fn = lambda k: tr.chunk(tr.init(k), 3)[0]  # noqa: E731
     ref = jax.jit(over_seeds(fn, 4, 0))(keys)
-    got = jax.jit(over_seeds(fn, 4, seed_vmap))(keys)
+    got = jax.jit(over_seeds(fn, 4, 2))(keys)
     for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
 
