@@ -2,7 +2,8 @@
 
 A run folder `experiments/runs/<name>/` holds:
   config.json        the resolved TrainConfig (resume reads it back)
-  metrics.jsonl      one line per chunk and seed: losses, Q, exploration success, eps, sigma, beta
+  metrics.jsonl      one line per chunk and seed: losses, Q, exploration success, eps, sigma, beta,
+                     wall_s (seconds since the phase started, compile included)
   tb/                TensorBoard scalars (one writer per phase and seed)
   checkpoints/ddpg/  Orbax checkpoints of the whole DDPG state (every checkpoint_every, at the
   checkpoints/sl/    end, on Ctrl-C); written atomically, so `kill -9` never leaves a bad one
@@ -259,6 +260,8 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
             raise NaNLoss(f"[{phase.name}] non-finite {', '.join(bad)} at iteration {it} "
                           f"(seeds {bad_seeds}); stopped. Last good checkpoint: "
                           f"{ckpt_dir / str(good) if good is not None else 'none'}")
+        # seconds since this phase (re)started, compile included: throughput and ETA from the log
+        metrics["wall_s"] = np.full(cfg.seeds, time.time() - t_start)
         logger.log(phase.name, it, seeds, metrics)
         if phase.progress is not None and cfg.eval_every and it % cfg.eval_every == 0:
             logger.log("eval", it, seeds, phase.progress(state))
