@@ -8,7 +8,9 @@
 #   bash experiments/reproduce.sh train [train flags]   # stage 1: train, export the parameters
 #   bash experiments/reproduce.sh eval                  # stage 2: evaluate an exported run
 # Train flags pass through to `python -m wce_mjx.train`, e.g. `--time-limit 6` (stop with a
-# checkpoint after 6 minutes and evaluate what there is) or `--seeds 1`.
+# checkpoint after 6 minutes and evaluate what there is) or `--seeds 1`. If the run folder
+# experiments/runs/$RUN exists, `train` resumes it instead (only --time-limit is passed on),
+# so a run cut short by --time-limit continues with the same command.
 #
 # Results: experiments/results/paper/ (and, when $OUT is set, as one archive $OUT/paper.tar.gz
 # plus $OUT/run.tar with the run's config, metrics and exported parameters, ~45 MB for 5 seeds).
@@ -30,6 +32,14 @@ if ! ${PY:-python3} -c "import mujoco.mjx" >/dev/null 2>&1 && ls .whl/*.whl >/de
 fi
 export PYTHONUNBUFFERED=1
 PY=${PY:-python3}
+if [ -n "${OUT:-}" ]; then  # a device may be taken back mid-run: keep the run's log in $OUT
+  mkdir -p "$OUT/progress"
+  keep() { cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" \
+    "$OUT/progress/" 2>/dev/null || true; }
+  ( while sleep 15; do keep; done ) &
+  copier=$!
+  trap 'kill $copier 2>/dev/null; keep' EXIT
+fi
 prov=$RES/provenance.json
 [ -f "$prov" ] || echo '{}' > "$prov"
 stamp() {  # stamp NAME SECONDS: record a stage's wall-clock, the commit and the card
@@ -52,14 +62,26 @@ run_stage() {  # run_stage NAME CMD...  (exit status 130 = stopped by --time-lim
   elif [ "$rc" != 0 ]; then exit "$rc"; fi
 }
 if [ "$stage" = all ] || [ "$stage" = train ]; then
-  run_stage train $PY -m wce_mjx.train --preset paper --seeds 5 --run_name "$RUN" \
-    --eval_every 5000 --eval_episodes 20 "$@"
+  if [ -f "experiments/runs/$RUN/config.json" ]; then  # a stopped run: continue it
+    limit=()
+    while [ $# -gt 0 ]; do
+      if [ "$1" = --time-limit ]; then limit=(--time-limit "$2"); shift; fi
+      shift
+    done
+    run_stage train $PY -m wce_mjx.train --resume "$RUN" "${limit[@]}"
+  else
+    run_stage train $PY -m wce_mjx.train --preset paper --seeds 5 --run_name "$RUN" \
+      --eval_every 5000 --eval_episodes 20 "$@"
+  fi
   run_stage export $PY -m wce_mjx.train --export "$RUN"
   cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
   [ -f "experiments/runs/$RUN/summary.json" ] && cp "experiments/runs/$RUN/summary.json" "$RES/"
   if [ -n "${OUT:-}" ]; then
-    tar -C experiments/runs -cf "$OUT/run.tar" "$RUN/config.json" "$RUN/metrics.jsonl" \
-      "$RUN/summary.json" "$RUN/export"
+    files=()
+    for f in config.json metrics.jsonl summary.json export; do
+      [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
+    done
+    tar -C experiments/runs -cf "$OUT/run.tar" "${files[@]}"
   fi
 fi
 if [ "$stage" = all ] || [ "$stage" = eval ]; then

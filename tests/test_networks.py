@@ -56,3 +56,47 @@ def test_bad_network_settings():
         make_networks(NetworkConfig(channels=(32,), kernels=(7, 5)), (32, 32, 4), 3)
     with pytest.raises(ValueError, match="obs_shape"):
         make_networks(NetworkConfig(), (32, 32), 3)
+
+
+@pytest.mark.parametrize("size,k,s,c", [(32, 7, 2, 4), (16, 5, 2, 32), (8, 3, 2, 32), (15, 5, 2, 3),
+                                        (9, 3, 1, 2), (10, 4, 2, 3), (7, 1, 3, 2)])
+def test_conv_same_gradients_equal_autodiff(size, k, s, c):
+    """The hand-written VJP of conv_same (canonical convolutions) equals autodiff of
+    lax.conv_general_dilated, for odd and even sizes, strides 1-3 and even kernels."""
+    import numpy as np
+
+    from wce_mjx.networks import conv_same
+
+    def ref(x, w):
+        return jax.lax.conv_general_dilated(x, w, (s, s), "SAME",
+                                            dimension_numbers=("NHWC", "HWIO", "NHWC"))
+
+    kx, kw, kd = jax.random.split(jax.random.PRNGKey(size * k + s), 3)
+    x = jax.random.normal(kx, (3, size, size + 1, c))
+    w = jax.random.normal(kw, (k, k, c, 5))
+    y, vjp_ref = jax.vjp(ref, x, w)
+    y2, vjp = jax.vjp(lambda x, w: conv_same(x, w, s), x, w)
+    np.testing.assert_allclose(np.asarray(y2), np.asarray(y), rtol=1e-5, atol=1e-5)
+    dy = jax.random.normal(kd, y.shape)
+    for got, want in zip(vjp(dy), vjp_ref(dy), strict=True):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-4)
+
+
+def test_conv_grad_settings_give_the_same_networks():
+    """conv_grad 'explicit' and 'xla': same parameters, outputs and gradients."""
+    import numpy as np
+
+    obs = jax.random.randint(jax.random.PRNGKey(0), (4, 16, 16, 4), 0, 256).astype(jnp.uint8)
+    cfg = NetworkConfig(channels=(4, 4), kernels=(5, 3), hidden=(8,))
+    a = make_networks(cfg, (16, 16, 4), 3)
+    b = make_networks(NetworkConfig(channels=(4, 4), kernels=(5, 3), hidden=(8,),
+                                    conv_grad="xla"), (16, 16, 4), 3)
+    pa, _ = a.init(jax.random.PRNGKey(1))
+    pb, _ = b.init(jax.random.PRNGKey(1))
+    assert jax.tree_util.tree_structure(pa) == jax.tree_util.tree_structure(pb)
+    ga = jax.grad(lambda p: jnp.sum(a.actor(p, obs) ** 2))(pa)
+    gb = jax.grad(lambda p: jnp.sum(b.actor(p, obs) ** 2))(pa)
+    for x, y in zip(jax.tree_util.tree_leaves(ga), jax.tree_util.tree_leaves(gb), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ConfigError, match="conv_grad"):
+        NetworkConfig(conv_grad="fast").validate()

@@ -74,10 +74,16 @@ def test_time_limit_stops_with_a_checkpoint_then_resume_finishes(finished_run, t
     assert summary["phases"]["ddpg"]["iteration"] == 16  # the first chunk, then stopped
     assert checkpoints.latest_step(run_dir / "checkpoints" / "ddpg") == 16
     assert not (run_dir / "summary.json").exists()
+    # a run stopped inside DDPG exports and loads without SL, and says how far it got
+    train.export_params(run_dir)
+    assert not (run_dir / "export" / "sl").exists()
+    part = train.load_params(run_dir)
+    assert "sl" not in part and part["trained"] == {"ddpg": [16, 64]}
     summary = train.train(tiny_cfg(), run_dir)
     assert not summary.get("stopped")
     a = train.load_params(run_dir)
     b = train.load_params(finished_run)
+    assert a["trained"] == {"ddpg": [64, 64], "sl": [32, 32]}
     for x, y in zip(jax.tree_util.tree_leaves(a["actor"]), jax.tree_util.tree_leaves(b["actor"]),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

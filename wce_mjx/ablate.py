@@ -59,7 +59,7 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     r = meta["eval_config"]["search"]["iterations"]
     lines = [f"# Ablation of WCE ({meta['run']}): R = {r}",
              "", f"{meta['seeds']} seed(s), {meta['episodes']} episodes per block; card: "
-             f"{meta['card']}; commit: {meta['commit']}.", "",
+             f"{meta['card']}; commit: {meta['commit']}.", "", *evaluate.unfinished_note(meta),
              "| Variant | Train | Test |", "|---|---|---|"]
     for v in VARIANTS:
         if v in summary["splits"]["train"]:
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS, devices=args.devices)
     summary = evaluate.summarise(rewards)
     seeds = int(rewards[VARIANTS[0]].shape[0])
-    meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0)
+    meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
     md = markdown(summary, meta)
     evaluate.write_results(out_dir, "ablation", summary, meta, md)

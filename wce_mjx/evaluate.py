@@ -241,7 +241,7 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
              f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}.",
              "Ours: mean over seeds +- the paper's 95% interval 1.96 sqrt(p(1-p)/n) (n = episodes "
              "of the split for one seed); [min, max] over seeds. Paired: exact McNemar test of "
-             "DDPG-WCE against the approach, all seeds' episodes.", "",
+             "DDPG-WCE against the approach, all seeds' episodes.", "", *unfinished_note(meta),
              "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
              "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
     tr, te = summary["splits"]["train"], summary["splits"]["test"]
@@ -281,11 +281,20 @@ def load(run: str) -> tuple[Any, Any, dict[str, Any], Path]:
     return GraspEnv(cfg.env), params["nets"], params, run_dir
 
 
-def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float) -> dict[str, Any]:
+def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,
+             trained: dict[str, list[int]] | None = None) -> dict[str, Any]:
+    """Provenance of an evaluation; `trained`: {phase: [iteration reached, iterations]}."""
     from wce_mjx.bench.report import provenance
 
     return {"run": run_dir.name, "episodes": cfg.episodes, "seeds": seeds, "wall_s": wall_s,
-            "eval_config": cli.to_dict(cfg), **provenance()}
+            "trained": trained or {}, "eval_config": cli.to_dict(cfg), **provenance()}
+
+
+def unfinished_note(meta: dict[str, Any]) -> list[str]:
+    """A warning line for tables of a run whose phases did not reach their iterations."""
+    short = [f"{p} at iteration {a} of {b}" for p, (a, b) in meta.get("trained", {}).items()
+             if a < b]
+    return [f"**Unfinished run**: {', '.join(short)}.", ""] if short else []
 
 
 def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
@@ -338,11 +347,15 @@ def main(argv: list[str] | None = None) -> int:
         return parsed
     args, cfg, (env, nets, params, run_dir) = parsed
     approaches = tuple(a for a in args.approaches.split(",") if a)
+    if "sl" not in params and "SL" in approaches and args.approaches == ",".join(APPROACHES):
+        print(f"warning: {run_dir.name} has no SL parameters (train_sl=false, or the run "
+              f"stopped before SL); evaluating the other approaches", file=sys.stderr)
+        approaches = tuple(a for a in approaches if a != "SL")
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = summarise(rewards)
     seeds = int(next(v for k, v in rewards.items() if not k.startswith("_")).shape[0])
-    meta = meta_for(run_dir, cfg, seeds, time.time() - t0)
+    meta = meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else RESULTS / run_dir.name
     write_results(out_dir, "table1", summary, meta, table1_markdown(summary, meta))
     print(table1_markdown(summary, meta))

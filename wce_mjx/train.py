@@ -89,6 +89,7 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     from wce_mjx.networks import make_networks
     from wce_mjx.tasks import GraspTask
 
+    cfg.validate()
     env = GraspEnv(cfg.env)
     task = GraspTask(env)
     nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
@@ -350,15 +351,21 @@ def _params_of(phase: str, state: Any) -> dict[str, Any]:
 
 def load_params(run_dir: Path) -> dict[str, Any]:
     """Trained parameters of a run (leading seed axis): {'actor', 'critic', 'sl'} plus
-    'config' and 'nets'. Read from the checkpoints, or, where a phase has none, from the
-    run's `export/` folder (`--export`: parameters alone, small enough to move between
-    machines)."""
+    'config', 'nets' and 'trained' ({phase: [iteration reached, iterations]}). Read from the
+    checkpoints, or, where a phase has none, from the run's `export/` folder (`--export`:
+    parameters alone, small enough to move between machines). A phase other than DDPG that
+    never started is left out, with a warning."""
     cfg = load_config(run_dir)
     _, nets, phases = build(cfg)
     out: dict[str, Any] = {"config": cfg, "nets": nets}
     for phase in phases:
         abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
         ck = run_dir / "checkpoints" / phase.name
+        if (phase.name != "ddpg" and checkpoints.latest_step(ck) is None
+                and not (run_dir / EXPORT / phase.name).exists()):
+            print(f"warning: {phase.name} has not started in {run_dir} (no checkpoint); its "
+                  f"parameters are left out", file=sys.stderr)
+            continue
         if checkpoints.latest_step(ck) is None and (run_dir / EXPORT / phase.name).exists():
             want = jax.eval_shape(lambda s, n=phase.name: _params_of(n, s), abstract)
             step, params = checkpoints.restore(run_dir / EXPORT / phase.name, want)
@@ -369,6 +376,7 @@ def load_params(run_dir: Path) -> dict[str, Any]:
             print(f"warning: {phase.name} parameters are at iteration {step} of "
                   f"{phase.iterations} (run not finished)", file=sys.stderr)
         out.update(params)
+        out.setdefault("trained", {})[phase.name] = [int(step), int(phase.iterations)]
     return out
 
 
@@ -379,6 +387,11 @@ def export_params(run_dir: Path) -> Path:
     _, _, phases = build(cfg)
     for phase in phases:
         abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
+        if phase.name != "ddpg" and checkpoints.latest_step(
+                run_dir / "checkpoints" / phase.name) is None:
+            print(f"warning: {phase.name} has not started (no checkpoint); not exported",
+                  file=sys.stderr)
+            continue
         step, state = checkpoints.restore(run_dir / "checkpoints" / phase.name, abstract)
         checkpoints.save(run_dir / EXPORT / phase.name, step, _params_of(phase.name, state),
                          keep=1)

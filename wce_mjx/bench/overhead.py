@@ -5,7 +5,7 @@ The `train` benchmark found the whole DDPG chunk slower than its two halves time
   sl:   the compiled chunk (lax.scan over iterations) per iteration; one iteration jitted alone;
         the batch alone (256 fresh scenes rendered); the loss gradient + Adam alone;
   ddpg: one update jitted alone against num_envs updates in a lax.scan (no simulation);
-  sim:  collecting num_envs grasps (render + actor + MJX episode) for num_envs 128 and 256
+  sim:  collecting num_envs grasps (render + actor + MJX episode) for num_envs 200 and 400
         and 1 and 5 seeds (is the episode latency-bound? `train` has num_envs 32).
 Rows: part, ms (per call), ms_per_iter where it applies.
 `python -m wce_mjx.bench overhead [--quick]`; XLA_FLAGS may be set to compare compiler options.
@@ -43,8 +43,8 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
                                            num_envs=8), sl=SLConfig(batch_size=32))
         sims, reps = ((8, 1), (8, 2), (16, 2)), 2
     else:
-        base = TrainConfig(chunk=256)
-        sims, reps = ((128, 1), (128, 5), (256, 5)), 5
+        base = TrainConfig()
+        sims, reps = ((200, 1), (200, 5), (400, 5)), 5
     flags = os.environ.get("XLA_FLAGS", "")
     rows: list[dict[str, Any]] = []
 

@@ -50,7 +50,7 @@ def train_rate(devices: int, seeds: int, quick: bool, reps: int) -> tuple[float,
     from wce_mjx import train
     from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, TrainConfig
 
-    cfg = TrainConfig(seeds=seeds, chunk=256, train_sl=False)
+    cfg = TrainConfig(seeds=seeds, train_sl=False)
     if quick:
         cfg = dataclasses.replace(cfg, chunk=16, env=EnvConfig(camera=CameraConfig(
             image_size=32)), ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32,

@@ -189,7 +189,7 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
                            sl=SLConfig(batch_size=32))
         many, reps = 2, 2
     else:
-        base = TrainConfig(chunk=256)
+        base = TrainConfig()  # chunk 1000 = five rounds of num_envs=200
         many, reps = 5, 3
     rows: list[dict[str, Any]] = []
 
