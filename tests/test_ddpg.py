@@ -139,16 +139,23 @@ def test_seed_vmap_equals_separate_runs():
 
 
 def test_seed_groups_equal_vmap_over_all_seeds():
-    """train.over_seeds in groups of 2 (lax.map over vmapped pairs) = vmap over all 4 seeds."""
-    from wce_mjx.train import over_seeds
+    """train.ddpg_chunk with update groups of 2 (simulation batched over all 4 seeds, updates
+    lax.map over vmapped pairs) = the chunk vmapped over all seeds; same for over_seeds."""
+    from wce_mjx.train import ddpg_chunk, over_seeds
 
     tr = _trainer()
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (3, 4, 5, 6)])
-    fn = lambda k: tr.chunk(tr.init(k), 3)[0]  # noqa: E731
-    ref = jax.jit(over_seeds(fn, 4, 0))(keys)
-    got = jax.jit(over_seeds(fn, 4, 2))(keys)
-    for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got), strict=True):
+    states = jax.jit(jax.vmap(tr.init))(keys)
+    ref, m_ref = jax.jit(ddpg_chunk(tr, 3, 4, 0))(states)
+    got, m_got = jax.jit(ddpg_chunk(tr, 3, 4, 2))(states)
+    for a, b in zip(jax.tree_util.tree_leaves((ref, m_ref)), jax.tree_util.tree_leaves(
+            (got, m_got)), strict=True):
+        assert a.shape == b.shape
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    f = lambda x: jnp.sum(jnp.sin(x) * x)  # noqa: E731
+    xs = jnp.arange(12.0).reshape(4, 3)
+    np.testing.assert_allclose(np.asarray(jax.jit(over_seeds(f, 4, 2))(xs)),
+                               np.asarray(jax.vmap(f)(xs)), rtol=1e-6)
 
 
 def test_bad_settings_rejected_before_compile():

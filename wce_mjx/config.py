@@ -232,10 +232,11 @@ class TrainConfig:
     seeds: int = 1
     run_name: str = ""  # folder under experiments/runs/ ("" = preset + timestamp)
     chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk
-    # seeds computed side by side with vmap (0 = all of them); the rest of the seeds run one
-    # group after another inside the same compiled program (lax.map with batch_size). vmap
-    # over parameters turns every convolution into a grouped one, which GPUs run slowly:
-    # `make bench` (train) measures both. Results agree either way (up to float rounding).
+    # seeds whose network updates run side by side with vmap (0 = all of them); the groups
+    # run one after another inside the same compiled program (lax.map). The simulation is
+    # batched over all seeds either way. vmap over parameters turns every convolution into a
+    # grouped one, which may run slower per seed than one seed's: `python -m wce_mjx.bench
+    # train` measures both. Results agree either way (up to float rounding).
     seed_vmap: int = 0
     checkpoint_every: int = 5_000  # iterations; also at the end and on Ctrl-C
     train_sl: bool = True

@@ -250,8 +250,10 @@ class Trainer:
         action = policy(obs, k_act)
         return self.task.step(state.carry, obs, action, k_step)
 
-    def round(self, state: TrainState, _: Any = None) -> tuple[TrainState, dict[str, jax.Array]]:
-        """Collect num_envs transitions with exploration, then do num_envs updates."""
+    def collect_round(self, state: TrainState
+                      ) -> tuple[TrainState, chex.PRNGKey, dict[str, jax.Array]]:
+        """First half of a round: collect num_envs transitions with exploration into the
+        replay -> (state, the key of the round's updates, metrics)."""
         cfg = self.cfg
         key, k_collect, k_update = jax.random.split(state.key, 3)
         sched = schedules(cfg, state.iteration)
@@ -264,21 +266,31 @@ class Trainer:
             return explore(k, a, sched["eps"], sched["sigma"], self.task.periodic_dims)
 
         carry, transitions = self.collect(state, k_collect, policy)
-        replay = replay_lib.add(state.replay, transitions)
+        state = state.replace(replay=replay_lib.add(state.replay, transitions), carry=carry,
+                              key=key)
+        return state, k_update, {"eps": sched["eps"], "sigma": sched["sigma"],
+                                 "explore_reward": jnp.mean(transitions.reward)}
 
+    def update_round(self, state: TrainState, k_update: chex.PRNGKey
+                     ) -> tuple[TrainState, dict[str, jax.Array]]:
+        """Second half of a round: num_envs updates (lax.scan) -> (state, mean metrics)."""
         def one(c, i):
             agent, rb = c
             agent, rb, m = self.update(agent, rb, jax.random.fold_in(k_update, i),
                                        state.iteration + i)
             return (agent, rb), m
 
-        (agent, replay), m = jax.lax.scan(one, (state.agent, replay), jnp.arange(cfg.num_envs))
-        metrics = jax.tree_util.tree_map(jnp.mean, m)
-        metrics.update(eps=sched["eps"], sigma=sched["sigma"],
-                       explore_reward=jnp.mean(transitions.reward))
-        state = TrainState(agent=agent, replay=replay, carry=carry, key=key,
-                           iteration=state.iteration + cfg.num_envs)
-        return state, metrics
+        (agent, replay), m = jax.lax.scan(one, (state.agent, state.replay),
+                                          jnp.arange(self.cfg.num_envs))
+        state = state.replace(agent=agent, replay=replay,
+                              iteration=state.iteration + self.cfg.num_envs)
+        return state, jax.tree_util.tree_map(jnp.mean, m)
+
+    def round(self, state: TrainState, _: Any = None) -> tuple[TrainState, dict[str, jax.Array]]:
+        """Collect num_envs transitions with exploration, then do num_envs updates."""
+        state, k_update, collect_metrics = self.collect_round(state)
+        state, metrics = self.update_round(state, k_update)
+        return state, {**metrics, **collect_metrics}
 
     def chunk(self, state: TrainState, rounds: int) -> tuple[TrainState, dict[str, jax.Array]]:
         """`rounds` rounds under one lax.scan -> (state, per-round metrics [rounds])."""

@@ -80,6 +80,28 @@ def over_seeds(fn: Callable[[Any], Any], seeds: int, seed_vmap: int) -> Callable
     return lambda xs: jax.lax.map(fn, xs, batch_size=seed_vmap)
 
 
+def ddpg_chunk(trainer: Any, rounds: int, seeds: int, seed_vmap: int
+               ) -> Callable[[Any], tuple[Any, dict[str, jax.Array]]]:
+    """The DDPG chunk over states with a leading seed axis: `rounds` rounds, each collecting
+    for all seeds at once (one batched simulation), then the updates, vmapped over all seeds
+    (seed_vmap 0 or >= S) or seed_vmap seeds at a time, one group after another (lax.map).
+    Metrics: [S, rounds]."""
+    if seed_vmap == 0 or seed_vmap >= seeds:
+        return jax.vmap(lambda s: trainer.chunk(s, rounds))
+
+    def body(s: Any, _: Any) -> tuple[Any, dict[str, jax.Array]]:
+        s, k_update, collected = jax.vmap(trainer.collect_round)(s)
+        s, updated = jax.lax.map(lambda a: trainer.update_round(*a), (s, k_update),
+                                 batch_size=seed_vmap)
+        return s, {**updated, **collected}
+
+    def chunk(states: Any) -> tuple[Any, dict[str, jax.Array]]:
+        states, m = jax.lax.scan(body, states, None, length=rounds)
+        return states, jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1), m)
+
+    return chunk
+
+
 @functools.lru_cache(maxsize=8)
 def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     """Env, networks and the phases of a run (nothing is compiled here; cached per config, so
@@ -96,8 +118,9 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
     rounds = cfg.chunk // cfg.ddpg.num_envs
     seeds = functools.partial(over_seeds, seeds=cfg.seeds, seed_vmap=cfg.seed_vmap)
-    phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(seeds(trainer.init)),
-                    jax.jit(seeds(lambda s: trainer.chunk(s, rounds)), donate_argnums=0),
+    phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
+                    jax.jit(ddpg_chunk(trainer, rounds, cfg.seeds, cfg.seed_vmap),
+                            donate_argnums=0),
                     ("critic_loss", "actor_loss"),
                     progress_evaluator(cfg, env, nets) if cfg.eval_every else None)]
     if cfg.train_sl:
