@@ -52,9 +52,10 @@ def train_rate(devices: int, seeds: int, quick: bool, reps: int) -> tuple[float,
 
     cfg = TrainConfig(seeds=seeds, train_sl=False)
     if quick:
-        cfg = dataclasses.replace(cfg, chunk=16, env=EnvConfig(camera=CameraConfig(
-            image_size=32)), ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32,
-                                              num_envs=8))
+        cfg = dataclasses.replace(
+            cfg, chunk=16, checkpoint_every=16,
+            env=EnvConfig(camera=CameraConfig(image_size=32)),
+            ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32, num_envs=8))
     from wce_mjx.bench.train import time_phase
 
     _, _, phases = train.build(cfg)

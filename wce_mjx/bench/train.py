@@ -183,7 +183,8 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
     Every row is recorded as soon as it is measured (a machine may be taken back mid-run).
     """
     if quick:
-        base = TrainConfig(chunk=16, env=EnvConfig(camera=CameraConfig(image_size=32)),
+        base = TrainConfig(chunk=16, checkpoint_every=16,
+                           env=EnvConfig(camera=CameraConfig(image_size=32)),
                            ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32,
                                            num_envs=8),
                            sl=SLConfig(batch_size=32))
