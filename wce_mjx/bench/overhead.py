@@ -22,7 +22,7 @@ from typing import Any
 import jax
 
 from wce_mjx.bench.report import DEFAULT_OUT, record
-from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, SLConfig, TrainConfig
+from wce_mjx.config import TrainConfig
 
 
 def _median(fn: Any, arg: Any, reps: int) -> float:
@@ -36,15 +36,10 @@ def _median(fn: Any, arg: Any, reps: int) -> float:
 
 
 def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
-    if quick:
-        base = TrainConfig(chunk=16, train_sl=True,
-                           env=EnvConfig(camera=CameraConfig(image_size=32)),
-                           ddpg=DDPGConfig(batch_size=32, buffer_size=256, prefill=32,
-                                           num_envs=8), sl=SLConfig(batch_size=32))
-        sims, reps = ((8, 1), (8, 2), (16, 2)), 2
-    else:
-        base = TrainConfig()
-        sims, reps = ((200, 1), (200, 5), (400, 5)), 5
+    from wce_mjx.bench.train import base_config
+
+    base = base_config(quick)
+    sims, reps = (((8, 1), (8, 2), (16, 2)), 2) if quick else (((200, 1), (200, 5), (400, 5)), 5)
     flags = os.environ.get("XLA_FLAGS", "")
     rows: list[dict[str, Any]] = []
 

@@ -46,16 +46,17 @@ def grasp_rate(devices: int, worlds: int, reps: int) -> tuple[float, float]:
     return worlds / _median_time(lambda: fn(states, actions), reps), compile_s
 
 
+def train_config(seeds: int, quick: bool) -> Any:
+    """DDPG of the paper preset with `seeds` seeds (no SL); --quick: the small CPU config."""
+    from wce_mjx.bench.train import base_config
+
+    return dataclasses.replace(base_config(quick), seeds=seeds, train_sl=False)
+
+
 def train_rate(devices: int, seeds: int, quick: bool, reps: int) -> tuple[float, float]:
     from wce_mjx import train
-    from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, TrainConfig
 
-    cfg = TrainConfig(seeds=seeds, train_sl=False)
-    if quick:
-        cfg = dataclasses.replace(
-            cfg, chunk=16, checkpoint_every=16,
-            env=EnvConfig(camera=CameraConfig(image_size=32)),
-            ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32, num_envs=8))
+    cfg = train_config(seeds, quick)
     from wce_mjx.bench.train import time_phase
 
     _, _, phases = train.build(cfg)

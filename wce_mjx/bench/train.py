@@ -172,6 +172,17 @@ def _simulation(cfg: TrainConfig, reps: int) -> dict[str, Any]:
     return row
 
 
+def base_config(quick: bool) -> TrainConfig:
+    """The benchmark's training config: the paper preset, or for --quick 32x32 images, batch
+    32, chunk 16 (a CPU smoke test)."""
+    if not quick:
+        return TrainConfig()  # chunk 1000 = five rounds of num_envs=200
+    return TrainConfig(chunk=16, checkpoint_every=16,
+                       env=EnvConfig(camera=CameraConfig(image_size=32)),
+                       ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32, num_envs=8),
+                       sl=SLConfig(batch_size=32))
+
+
 def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
     """quick: 32x32 images, batch 32 (CPU smoke). Full: the paper preset.
 
@@ -182,16 +193,8 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
        in the faster dtype and seed batching, and SL.
     Every row is recorded as soon as it is measured (a machine may be taken back mid-run).
     """
-    if quick:
-        base = TrainConfig(chunk=16, checkpoint_every=16,
-                           env=EnvConfig(camera=CameraConfig(image_size=32)),
-                           ddpg=DDPGConfig(batch_size=32, buffer_size=128, prefill=32,
-                                           num_envs=8),
-                           sl=SLConfig(batch_size=32))
-        many, reps = 2, 2
-    else:
-        base = TrainConfig()  # chunk 1000 = five rounds of num_envs=200
-        many, reps = 5, 3
+    base = base_config(quick)
+    many, reps = (2, 2) if quick else (5, 3)
     rows: list[dict[str, Any]] = []
 
     def cfg_of(seeds: int, dtype: str, seed_vmap: int = 0, sl: bool = False) -> TrainConfig:
