@@ -15,29 +15,22 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import time
 from pathlib import Path
 from typing import Any
 
 import jax
 
 from wce_mjx.bench.report import DEFAULT_OUT, record
+from wce_mjx.bench.train import _pieces, _synthetic_state, base_config, collect_fn, time_call
 from wce_mjx.config import TrainConfig
 
 
 def _median(fn: Any, arg: Any, reps: int) -> float:
-    jax.block_until_ready(fn(arg))
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(arg))
-        times.append(time.perf_counter() - t0)
-    return sorted(times)[len(times) // 2]
+    """Median seconds of a compiled fn(arg), after one warm-up call."""
+    return time_call(fn, arg, reps)[1]
 
 
 def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
-    from wce_mjx.bench.train import base_config
-
     base = base_config(quick)
     sims, reps = (((8, 1), (8, 2), (16, 2)), 2) if quick else (((200, 1), (200, 5), (400, 5)), 5)
     flags = os.environ.get("XLA_FLAGS", "")
@@ -65,7 +58,6 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
 def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
     """SL chunk vs one iteration vs its pieces; one DDPG update alone vs num_envs in a scan."""
     from wce_mjx import sl
-    from wce_mjx.bench.train import _pieces, _synthetic_state
     from wce_mjx.env import GraspEnv
     from wce_mjx.networks import make_networks
     from wce_mjx.tasks import GraspTask
@@ -112,20 +104,5 @@ def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
 
 def _collect_s(base: TrainConfig, n: int, seeds: int, reps: int) -> float:
     """Median seconds to collect n grasps for each of `seeds` seeds (vmapped)."""
-    from wce_mjx import ddpg
-    from wce_mjx.bench.train import _pieces, _synthetic_state
-
     cfg = dataclasses.replace(base, seeds=seeds, ddpg=dataclasses.replace(base.ddpg, num_envs=n))
-    task, nets, tr = _pieces(cfg)
-    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
-    agent, replay = jax.jit(jax.vmap(lambda k: _synthetic_state(cfg, task, tr, k)))(keys)
-    carry = jax.jit(jax.vmap(lambda k: task.reset(k, n)))(keys)
-    st = ddpg.TrainState(agent=agent, replay=replay, carry=carry, key=keys,
-                         iteration=jax.numpy.zeros((seeds,), jax.numpy.int32))
-
-    def collect(s):
-        def policy(o, k):
-            return ddpg.explore(k, nets.actor(s.agent.actor, o), 0.5, 0.1, (2,))
-        return tr.collect(s, jax.random.PRNGKey(0), policy)[1].reward
-
-    return _median(jax.jit(jax.vmap(collect)), st, reps)
+    return _median(*collect_fn(cfg), reps)

@@ -97,7 +97,7 @@ def _synthetic_state(cfg: TrainConfig, task: Any, tr: Any, key: jax.Array) -> An
     return agent, replay
 
 
-def _time(fn: Any, arg: Any, reps: int) -> tuple[float, float]:
+def time_call(fn: Any, arg: Any, reps: int) -> tuple[float, float]:
     """(compile + first call s, median call s) of a compiled fn(arg)."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn(arg))
@@ -129,7 +129,7 @@ def _updates(cfg: TrainConfig, reps: int) -> dict[str, Any]:
         return tr.update(ar[0], ar[1], key, jax.numpy.int32(0))[2]["critic_loss"]
 
     fn = jax.jit(over_seeds(update, cfg.seeds, cfg.seed_vmap))
-    first, dt = _time(fn, (agent, replay), reps)
+    first, dt = time_call(fn, (agent, replay), reps)
     flops = _flops(fn, (agent, replay))
     # XLA counts a lax.map body once: scale by the number of groups
     groups = 1 if cfg.seed_vmap in (0, cfg.seeds) else cfg.seeds // cfg.seed_vmap
@@ -142,8 +142,9 @@ def _updates(cfg: TrainConfig, reps: int) -> dict[str, Any]:
     return row
 
 
-def _simulation(cfg: TrainConfig, reps: int) -> dict[str, Any]:
-    """Collecting num_envs grasps per seed (render + actor + exploration + MJX episode)."""
+def collect_fn(cfg: TrainConfig) -> tuple[Any, Any]:
+    """(jitted fn, seed-stacked state): fn(state) collects num_envs grasps per seed (render +
+    actor + exploration + MJX episode), vmapped over cfg.seeds seeds."""
     from wce_mjx import ddpg
 
     task, nets, tr = _pieces(cfg)
@@ -159,8 +160,13 @@ def _simulation(cfg: TrainConfig, reps: int) -> dict[str, Any]:
             return ddpg.explore(k, nets.actor(s.agent.actor, obs), 0.5, 0.1, (2,))
         return tr.collect(s, key, policy)[1].reward
 
-    fn = jax.jit(jax.vmap(collect))
-    first, dt = _time(fn, state, reps)
+    return jax.jit(jax.vmap(collect)), state
+
+
+def _simulation(cfg: TrainConfig, reps: int) -> dict[str, Any]:
+    """Collecting num_envs grasps per seed (render + actor + exploration + MJX episode)."""
+    fn, state = collect_fn(cfg)
+    first, dt = time_call(fn, state, reps)
     # XLA's cost analysis counts a loop body once: the episode's FLOPs are a lower bound
     flops = _flops(fn, state)
     row = {"part": "simulation (collect num_envs grasps per seed; FLOPs lower bound)",
