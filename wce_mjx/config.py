@@ -90,7 +90,7 @@ class NetworkConfig:
     compute_dtype: str = "float32"  # "float32" or "bfloat16" (params stay float32)
     # how the conv layers' gradients are built: "explicit" writes both as canonical
     # convolutions (wce_mjx.networks.conv_same); "xla" leaves them to autodiff, whose
-    # weight-gradient convolutions XLA:CPU runs ~15x slower inside lax.scan/while loops
+    # weight-gradient convolutions XLA:CPU runs ~8x slower inside lax.scan/while loops
     # (jax-ml/jax#12868), i.e. inside every training chunk. Same values either way.
     conv_grad: str = "explicit"
 
