@@ -220,3 +220,16 @@ def test_export_then_load_without_checkpoints(finished_run, tmp_path):
     for k in ("actor", "critic", "sl"):
         for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
             np.testing.assert_array_equal(x, y)
+
+
+def test_logger_without_tensorboardx_still_writes_jsonl(tmp_path, monkeypatch, capsys):
+    """A machine without tensorboardX (the GPU image lacks it) loses the TensorBoard files, not
+    the run: the warning comes when the logger is made, before any compile."""
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)  # import raises ImportError
+    log = train.Logger(tmp_path)
+    assert "tensorboardX is not installed" in capsys.readouterr().err
+    log.log("ddpg", 16, [0, 1], {"critic_loss": np.array([0.5, 0.25])})
+    log.close()
+    recs = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["seed"], r["critic_loss"]) for r in recs] == [(0, 0.5), (1, 0.25)]
+    assert not (tmp_path / "tb").exists()

@@ -173,6 +173,13 @@ class Logger:
         self.run_dir = run_dir
         self.path = run_dir / "metrics.jsonl"
         self._tb: dict[str, Any] = {}
+        try:  # checked here, before any compile: a missing writer must not end a run mid-way
+            from tensorboardX import SummaryWriter
+            self._summary_writer = SummaryWriter
+        except ImportError:
+            self._summary_writer = None
+            print("warning: tensorboardX is not installed; TensorBoard scalars are not written "
+                  "(metrics.jsonl has every value)", file=sys.stderr)
 
     def truncate(self, phase: str, iteration: int) -> None:
         if not self.path.exists():
@@ -186,11 +193,13 @@ class Logger:
         self.path.write_text("".join(k + "\n" for k in keep))
 
     def writer(self, phase: str, seed: int, purge_step: int | None = None):
-        from tensorboardX import SummaryWriter
-
+        """The TensorBoard writer of one phase and seed, or None without tensorboardX."""
+        if self._summary_writer is None:
+            return None
         name = f"{phase}_seed{seed}"
         if name not in self._tb:
-            self._tb[name] = SummaryWriter(str(self.run_dir / "tb" / name), purge_step=purge_step)
+            self._tb[name] = self._summary_writer(str(self.run_dir / "tb" / name),
+                                                  purge_step=purge_step)
         return self._tb[name]
 
     def log(self, phase: str, iteration: int, seeds: list[int],
@@ -201,7 +210,7 @@ class Logger:
                        **{k: float(v[i]) for k, v in metrics.items()}}
                 f.write(json.dumps(rec) + "\n")
                 w = self.writer(phase, s)
-                for k, v in metrics.items():
+                for k, v in (metrics.items() if w is not None else ()):
                     w.add_scalar(f"{phase}/{k}", float(v[i]), iteration)
 
     def close(self) -> None:
