@@ -63,6 +63,11 @@ def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     assert data["meta"]["episodes"] == 1
     assert (out / "table1.md").read_text().count("|") > 20
     assert len((out / "table1_per_block.csv").read_text().splitlines()) == 1 + 18 * 5
+    outcomes = evaluate.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
+    assert set(outcomes) == set(evaluate.APPROACHES) | {"_block_ids"}
+    assert outcomes["DDPG"].shape == (data["meta"]["seeds"], 18)
+    assert evaluate.summarise(outcomes)["splits"]["test"]["DDPG"]["rate"] == pytest.approx(
+        data["splits"]["test"]["DDPG"]["rate"])
     assert ablate.main(args) == 0
     for f in ("ablation.json", "ablation.md", "ablation_per_block.csv",
               "fig4_ablation_train.png", "fig5_ablation_test.png"):

@@ -5,7 +5,8 @@ without actor_init (search starts at 0), without weighted_statistic (equal elite
 without record_best (return the last elite mean). Success per block on the training blocks
 (Fig. 4) and the testing blocks (Fig. 5), on the same placements and search noise as
 `wce_mjx.evaluate`. Writes `experiments/results/<run>/ablation.{json,md}`,
-`ablation_per_block.csv`, `fig4_ablation_train.png`, `fig5_ablation_test.png`.
+`ablation_per_block.csv`, `ablation_outcomes.npz`, `fig4_ablation_train.png`,
+`fig5_ablation_test.png`.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
     md = markdown(summary, meta)
-    evaluate.write_results(out_dir, "ablation", summary, meta, md)
+    evaluate.write_results(out_dir, "ablation", summary, meta, md, rewards)
     rates = per_block_rates(rewards)
     r = cfg.search.iterations
     plot(rates, "train", out_dir / "fig4_ablation_train.png",
@@ -95,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
          f"Fig. 5: success on testing blocks (R = {r})")
     print(md)
     print(f"wrote {out_dir}/ablation.md, ablation.json, ablation_per_block.csv, "
+          f"ablation_outcomes.npz, "
           f"fig4_ablation_train.png, fig5_ablation_test.png ({time.time() - t0:.1f} s)")
     return 0
 

@@ -13,7 +13,8 @@ Statistics, per split (train = 7 blocks, test = 11 blocks):
 - paired test of DDPG-WCE against every other approach: exact McNemar test on the discordant
   episode pairs (same placement, same seed), two-sided.
 
-Writes `experiments/results/<run>/table1.md`, `table1.json` and `per_block.csv`.
+Writes `experiments/results/<run>/table1.md`, `table1.json`, `table1_per_block.csv` and
+`table1_outcomes.npz` (every episode's outcome, for pairing runs: `wce_mjx.compare`).
 """
 
 from __future__ import annotations
@@ -260,14 +261,37 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
 
 
 def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[str, Any],
-                  markdown: str) -> None:
+                  markdown: str, rewards: dict[str, np.ndarray] | None = None) -> None:
+    """`{name}.json`, `.md`, `_per_block.csv` and, given the rewards, `{name}_outcomes.npz`."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    if rewards is not None:
+        save_outcomes(out_dir / f"{name}_outcomes.npz", rewards)
     (out_dir / f"{name}.json").write_text(json.dumps({"meta": meta, **summary}, indent=2))
     (out_dir / f"{name}.md").write_text(markdown)
     with (out_dir / f"{name}_per_block.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(summary["per_block"][0]))
         w.writeheader()
         w.writerows(summary["per_block"])
+
+
+def save_outcomes(path: Path, rewards: dict[str, np.ndarray]) -> None:
+    """Per-episode outcomes: each approach -> uint8 [S, E] (float32 if a reward is not 0/1),
+    and `_block_ids` int32 [E]. Two runs evaluated with the same EvalConfig (and env) share
+    the placements, so their episodes pair up index by index (`wce_mjx.compare`)."""
+    arrays = {}
+    for k, v in rewards.items():
+        v = np.asarray(v)
+        if k == "_block_ids":
+            arrays[k] = v.astype(np.int32)
+        else:
+            arrays[k] = v.astype(np.uint8) if np.isin(v, (0, 1)).all() else v.astype(np.float32)
+    np.savez_compressed(path, **arrays)
+
+
+def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
+    """The rewards written by `save_outcomes` (approach -> [S, E], `_block_ids` -> [E])."""
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
 
 
 def load(run: str) -> tuple[Any, Any, dict[str, Any], Path]:
@@ -332,8 +356,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m wce_mjx.evaluate",
         description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on all 18 "
-                    "blocks (Table I); writes experiments/results/<run>/table1.{md,json} and "
-                    "table1_per_block.csv.")
+                    "blocks (Table I); writes experiments/results/<run>/table1.{md,json}, "
+                    "table1_per_block.csv and table1_outcomes.npz (per-episode outcomes).")
     parser.add_argument("--approaches", default=",".join(APPROACHES),
                         help=f"comma-separated subset of {','.join(APPROACHES)}")
 
@@ -357,9 +381,9 @@ def main(argv: list[str] | None = None) -> int:
     seeds = int(next(v for k, v in rewards.items() if not k.startswith("_")).shape[0])
     meta = meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else RESULTS / run_dir.name
-    write_results(out_dir, "table1", summary, meta, table1_markdown(summary, meta))
+    write_results(out_dir, "table1", summary, meta, table1_markdown(summary, meta), rewards)
     print(table1_markdown(summary, meta))
-    print(f"wrote {out_dir}/table1.md, table1.json, table1_per_block.csv "
+    print(f"wrote {out_dir}/table1.md, table1.json, table1_per_block.csv, table1_outcomes.npz "
           f"({time.time() - t0:.1f} s)")
     return 0
 
