@@ -39,11 +39,27 @@ def latest_step(directory: Path) -> int | None:
         return mngr.latest_step()
 
 
+def _placed(abstract_state: Any) -> Any:
+    """Leaves without a sharding get one on this process's first device, so that a checkpoint
+    written on another machine (e.g. a GPU's `cuda:0`) restores here instead of failing with
+    orbax's topology mismatch."""
+    here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+    def place(x: Any) -> Any:
+        if isinstance(x, jax.ShapeDtypeStruct) and getattr(x, "sharding", None) is None:
+            return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=here)
+        return x
+
+    return jax.tree_util.tree_map(place, abstract_state)
+
+
 def restore(directory: Path, abstract_state: Any, step: int | None = None) -> tuple[int, Any]:
     """Restore the newest (or given) step into the structure of `abstract_state`.
 
-    abstract_state: a pytree of jax.ShapeDtypeStruct (e.g. from jax.eval_shape).
+    abstract_state: a pytree of jax.ShapeDtypeStruct (e.g. from jax.eval_shape); leaves with
+    a sharding are restored with it, the others onto this process's first device.
     """
+    abstract_state = _placed(abstract_state)
     if not directory.exists():
         raise CheckpointError(f"no checkpoint folder at {directory}")
     with _manager(directory) as mngr:
