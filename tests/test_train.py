@@ -209,6 +209,7 @@ def test_export_then_load_without_checkpoints(finished_run, tmp_path):
     import shutil
 
     assert train.main(["--export", str(finished_run)]) == 0
+    assert train.main(["--export", str(finished_run)]) == 0  # again: nothing new, no error
     moved = tmp_path / "moved"
     moved.mkdir()
     shutil.copy(finished_run / "config.json", moved / "config.json")

@@ -424,7 +424,12 @@ def export_params(run_dir: Path) -> Path:
             print(f"warning: {phase.name} has not started (no checkpoint); not exported",
                   file=sys.stderr)
             continue
-        step, state = checkpoints.restore(run_dir / "checkpoints" / phase.name, abstract)
+        ck = run_dir / "checkpoints" / phase.name
+        step = checkpoints.latest_step(ck)
+        if step is not None and checkpoints.latest_step(run_dir / EXPORT / phase.name) == step:
+            print(f"{phase.name}: iteration {step} is exported already")
+            continue
+        step, state = checkpoints.restore(ck, abstract)
         checkpoints.save(run_dir / EXPORT / phase.name, step, _params_of(phase.name, state),
                          keep=1)
     return run_dir / EXPORT
