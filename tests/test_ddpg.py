@@ -110,6 +110,38 @@ def test_actor_loss_ascends_the_critic():
     assert float(q1.mean()) > float(q0.mean())
 
 
+def test_actor_objective_probability_scales_the_logit_gradient_by_the_sigmoid_slope():
+    """On one state, d(-Q)/d(actor) = sigmoid'(logit) * d(-logit)/d(actor): where the critic
+    is sure of failure (Q ~ 0) the probability objective barely moves the actor."""
+    logit_tr = _trainer()
+    prob_tr = _trainer(dataclasses.replace(SMALL, actor_objective="probability"))
+    state = jax.jit(logit_tr.init)(jax.random.PRNGKey(2))
+    obs = state.replay.data.obs[:1]
+    agent = state.agent
+    g_logit = jax.grad(logit_tr.actor_loss)(agent.actor, agent.critic, obs)
+    g_prob = jax.grad(prob_tr.actor_loss)(agent.actor, agent.critic, obs)
+    a = logit_tr.nets.actor(agent.actor, obs)
+    q = float(logit_tr.nets.critic(agent.critic, obs, a)[0])
+    assert 0.0 < q < 1.0
+    assert float(prob_tr.actor_loss(agent.actor, agent.critic, obs)) == pytest.approx(-q, rel=1e-5)
+    for x, y in zip(jax.tree_util.tree_leaves(g_logit), jax.tree_util.tree_leaves(g_prob),
+                    strict=True):
+        np.testing.assert_allclose(np.asarray(y), q * (1 - q) * np.asarray(x), rtol=1e-4,
+                                   atol=1e-9)
+
+
+def test_chunk_reports_the_actors_saturation():
+    tr = _trainer()
+    state = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    _, m = jax.jit(lambda s: tr.chunk(s, 2))(state)
+    sat = np.asarray(m["actor_saturated"])
+    assert sat.shape == (2,) and np.all((sat >= 0) & (sat <= 1))
+    # an actor whose last layer is scaled up sits in the corners of the action box
+    big = jax.tree_util.tree_map(lambda x: 1e4 * x, state.agent.actor)
+    _, m = jax.jit(lambda s: tr.chunk(s, 1))(state.replace(agent=state.agent.replace(actor=big)))
+    assert float(m["actor_saturated"][0]) == 1.0
+
+
 def test_prefill_not_a_multiple_of_num_envs_fills_exactly():
     tr = _trainer(dataclasses.replace(SMALL, prefill=6))  # 1 round of 4, then 2 of 4
     state = jax.jit(tr.init)(jax.random.PRNGKey(0))
@@ -167,6 +199,11 @@ def test_bad_settings_rejected_before_compile():
         _trainer(dataclasses.replace(SMALL, actor_lr=0.0))
     with pytest.raises(ConfigError, match="num_envs"):
         _trainer(dataclasses.replace(SMALL, num_envs=0))
+    with pytest.raises(ConfigError, match="actor_objective"):
+        _trainer(dataclasses.replace(SMALL, actor_objective="q"))
+    with pytest.raises(ConfigError, match="actor_objective"):  # a value critic has no sigmoid
+        ddpg.make_trainer(dataclasses.replace(SMALL, actor_objective="probability"),
+                          make_networks(TINY, (8, 8, 4), 3, "value"), SpotTask())
 
 
 @pytest.mark.slow

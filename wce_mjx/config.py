@@ -166,6 +166,11 @@ class DDPGConfig:
     sigma_start: float = 0.5  # std of the Gaussian around the actor's action (action units)
     sigma_end: float = 0.015
     sigma_iters: int = 20_000
+    # what the actor ascends: "logit" (the critic's logit) or "probability" (its sigmoid, i.e.
+    # Q itself, as plain DDPG). With Adam the gradient's scale is normalised away, so the
+    # difference is where the critic knows nothing: the logit's gradient stays O(1) and steers
+    # the actor anyway, the probability's vanishes (~Q) and the L2 term pulls the actor back.
+    actor_objective: str = "logit"
     # Search inside training (the paper's future work; "off" is the paper):
     # "explore": collected actions are WCE's action over the current critic, started from the
     #            actor's action, with the eps-Gaussian exploration on top;
@@ -176,6 +181,8 @@ class DDPGConfig:
     train_search: SearchConfig = SearchConfig()  # the search used inside training (DDPG-WCE)
 
     def validate(self, prefix: str = "ddpg") -> None:
+        _check(self.actor_objective in ("logit", "probability"), f"{prefix}.actor_objective",
+               f"must be 'logit' or 'probability', got {self.actor_objective!r}")
         _check(self.search_in_training in ("off", "explore", "distill", "both"),
                f"{prefix}.search_in_training",
                f"must be off, explore, distill or both, got {self.search_in_training!r}")

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import optax
 
 from wce_mjx import replay as replay_lib
-from wce_mjx.config import DDPGConfig
+from wce_mjx.config import ConfigError, DDPGConfig
 from wce_mjx.networks import Networks, Params
 from wce_mjx.replay import Replay, Transition
 
@@ -184,11 +184,14 @@ class Trainer:
 
     def actor_loss(self, actor: Params, critic: Params, obs: jax.Array,
                    target: jax.Array | None = None) -> jax.Array:
-        """-mean of the critic's logit (probability) or value at the actor's action; with a
+        """-mean of the critic's logit (or, with actor_objective "probability", its sigmoid) or
+        value at the actor's action; with a
         `target` action [B, d] (search in training), plus distill_weight * distill_loss."""
         a = self.nets.actor(actor, obs)
         h = jax.lax.stop_gradient(self.nets.features(critic, obs))
-        loss = -jnp.mean(self.nets.q_logit_from_features(critic, h, a))
+        logit = self.nets.q_logit_from_features(critic, h, a)
+        loss = -jnp.mean(jax.nn.sigmoid(logit) if self.cfg.actor_objective == "probability"
+                         else logit)
         if target is not None:
             loss = loss + self.cfg.distill_weight * self.distill_loss(a, target)
         return loss
@@ -268,8 +271,13 @@ class Trainer:
         carry, transitions = self.collect(state, k_collect, policy)
         state = state.replace(replay=replay_lib.add(state.replay, transitions), carry=carry,
                               key=key)
+        # the greedy actions' share at the edge of tanh (|a| > 0.99 in any coordinate): a
+        # saturated actor sits in a corner of the action box (one forward of num_envs states)
+        greedy = self.nets.actor(state.agent.actor, transitions.obs)
+        saturated = jnp.mean(jnp.any(jnp.abs(greedy) > 0.99, axis=-1).astype(jnp.float32))
         return state, k_update, {"eps": sched["eps"], "sigma": sched["sigma"],
-                                 "explore_reward": jnp.mean(transitions.reward)}
+                                 "explore_reward": jnp.mean(transitions.reward),
+                                 "actor_saturated": saturated}
 
     def update_round(self, state: TrainState, k_update: chex.PRNGKey
                      ) -> tuple[TrainState, dict[str, jax.Array]]:
@@ -344,6 +352,9 @@ def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
     if tuple(nets.obs_shape) != tuple(task.obs_shape) or nets.action_dim != task.action_dim:
         raise ValueError(f"networks (obs {nets.obs_shape}, action {nets.action_dim}) do not match "
                          f"the task (obs {task.obs_shape}, action {task.action_dim})")
+    if cfg.actor_objective == "probability" and nets.critic_output != "probability":
+        raise ConfigError(f"actor_objective: 'probability' needs a probability critic; this "
+                          f"task's critic predicts a {nets.critic_output!r}")
     if nets.critic_output != task.critic_output:
         raise ValueError(f"critic_output {nets.critic_output!r} != task's {task.critic_output!r}")
     return Trainer(cfg=cfg, nets=nets, task=task, actor_tx=adam_l2(cfg.actor_lr, cfg.l2),
