@@ -1,0 +1,166 @@
+"""`python -m wce_mjx.diagnose --run RUN`: why a trained DDPG agent does (not) grasp.
+
+Table I says *whether* the actor and the searches succeed; this says what the networks do,
+on placements of the training blocks (the same placement seed as `wce_mjx.evaluate`, so no
+new information about the test blocks is used to choose anything):
+- actor: the share of greedy actions at the edge of tanh (|a| > 0.99 in any coordinate; a
+  saturated actor sits in a corner of the action box) and the mean action;
+- critic: Q at the actor's action and over `samples` uniform actions per state (mean, max),
+  and whether its ranking knows where the block is: the median distance (m) from the block's
+  COM of the best of the uniform actions, against that of a uniform action (a critic that
+  learned nothing gives the same distance);
+- chance: with `--random-grasps N`, the success of N uniform random grasps per block, i.e.
+  the positive rate the replay starts from.
+Writes diagnose.json and diagnose.md into --out (default experiments/results/<run>/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import blocks, evaluate
+from wce_mjx.config import ConfigError, EvalConfig
+
+SATURATED = 0.99  # |a| above this in any coordinate counts as saturated
+
+
+def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: jax.Array,
+                    workspace_half: float, key: jax.Array, samples: int) -> dict[str, jax.Array]:
+    """One seed's actor and critic on states obs [E, S, S, 4] whose block COMs are com_xy
+    [E, 2] (m): scalars, and the mean action [3]."""
+    a = nets.actor(actor, obs)  # [E, 3]
+    h = nets.features(critic, obs)
+    q_actor = nets.output(nets.q_logit_from_features(critic, h, a))
+    e = obs.shape[0]
+    uniform = jax.random.uniform(key, (e, samples, 3), minval=-1.0, maxval=1.0)
+    logit = jax.vmap(lambda hh, aa: nets.q_logit_from_features(
+        critic, jnp.broadcast_to(hh, (samples, *hh.shape)), aa))(h, uniform)  # [E, samples]
+    q = nets.output(logit)
+    best = uniform[jnp.arange(e), jnp.argmax(logit, axis=1)]
+    dist = lambda act: jnp.linalg.norm(act[:, :2] * workspace_half - com_xy, axis=-1)  # noqa: E731
+    return {
+        "actor_saturated": jnp.mean(jnp.any(jnp.abs(a) > SATURATED, axis=-1)),
+        "actor_mean_action": jnp.mean(a, axis=0),
+        "actor_dist_to_com_m": jnp.median(dist(a)),
+        "q_at_actor_mean": jnp.mean(q_actor),
+        "q_uniform_mean": jnp.mean(q),
+        "q_uniform_max": jnp.max(q),
+        "best_uniform_dist_to_com_m": jnp.median(dist(best)),
+        "uniform_dist_to_com_m": jnp.median(dist(uniform[:, 0])),
+    }
+
+
+def random_grasp_success(env: Any, n: int, key: jax.Array) -> dict[int, float]:
+    """Success rate of n uniform random grasps (x, y, yaw) per block, placements uniform."""
+    grasp = jax.jit(jax.vmap(env.grasp))
+    out = {}
+    for b in blocks.catalog():
+        key, k_place, k_act = jax.random.split(key, 3)
+        states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_place, n), b.id)
+        actions = jax.random.uniform(k_act, (n, 3), minval=-1.0, maxval=1.0)
+        out[b.id] = float(jnp.mean(grasp(states, actions)[0]))
+    return out
+
+
+def markdown(report: dict[str, Any]) -> str:
+    m = report["meta"]
+    lines = [f"# Diagnosis of {m['run']}", "",
+             f"{m['states']} placements of the training blocks, {m['samples']} uniform actions "
+             f"per state; diagnosed on {m.get('card', '?')} at commit {m.get('commit', '?')} "
+             f"(where the run trained: its provenance).", "",
+             *evaluate.unfinished_note(m),
+             "| seed | actor saturated | actor mean action | Q(actor) | Q uniform mean / max | "
+             "COM dist: actor / best uniform / uniform (m) |", "|---|---|---|---|---|---|"]
+    for s, r in enumerate(report["seeds"]):
+        act = ", ".join(f"{x:+.2f}" for x in r["actor_mean_action"])
+        lines.append(f"| {s} | {100 * r['actor_saturated']:.0f}% | ({act}) | "
+                     f"{r['q_at_actor_mean']:.3g} | {r['q_uniform_mean']:.3g} / "
+                     f"{r['q_uniform_max']:.3g} | {r['actor_dist_to_com_m']:.3f} / "
+                     f"{r['best_uniform_dist_to_com_m']:.3f} / "
+                     f"{r['uniform_dist_to_com_m']:.3f} |")
+    if report.get("random_grasps"):
+        rg = report["random_grasps"]
+        lines += ["", f"Uniform random grasps, {m['random_grasps']} per block:", "",
+                  "| block | split | success |", "|---|---|---|"]
+        for b in blocks.catalog():
+            lines.append(f"| {b.name} | {b.split} | {100 * rg[str(b.id)]:.2f}% |")
+        for split, ids in (("train", blocks.TRAIN_IDS), ("test", blocks.TEST_IDS)):
+            lines.append(f"| **mean** | {split} | "
+                         f"{100 * np.mean([rg[str(i)] for i in ids]):.2f}% |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m wce_mjx.diagnose",
+        description="What a trained run's actor and critic do on placements of the training "
+                    "blocks (saturation, Q levels, whether the critic's ranking finds the "
+                    "block), and optionally the success of uniform random grasps per block. "
+                    "Writes diagnose.{json,md}.")
+    parser.add_argument("--run", default="latest",
+                        help="run folder (name under experiments/runs/, path, or 'latest')")
+    parser.add_argument("--out", default=None,
+                        help="results folder (default experiments/results/<run name>)")
+    parser.add_argument("--episodes", type=int, default=12,
+                        help="placements per training block (default 12)")
+    parser.add_argument("--samples", type=int, default=256,
+                        help="uniform actions per state for the critic (default 256)")
+    parser.add_argument("--random-grasps", type=int, default=0, metavar="N",
+                        help="also grasp N uniform random actions per block (0 = skip)")
+    parser.add_argument("--seed", type=int, default=0, help="key of the uniform samples")
+    args = parser.parse_args(argv)
+    for name in ("episodes", "samples"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name}: must be >= 1, got {getattr(args, name)}")
+    if args.random_grasps < 0:
+        parser.error(f"--random-grasps: must be >= 0, got {args.random_grasps}")
+    try:
+        env, nets, params, run_dir = evaluate.load(args.run)
+    except (ConfigError, ValueError) as e:
+        parser.error(str(e))
+    except Exception as e:  # missing/corrupt checkpoints
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    t0 = time.time()
+    ecfg = EvalConfig(episodes=args.episodes)
+    episodes = evaluate.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+    com = episodes.states.pose[:, :2]
+    key = jax.random.PRNGKey(args.seed)
+    report_fn = jax.jit(lambda actor, critic: networks_report(
+        nets, actor, critic, episodes.obs, com, env.config.workspace_half, key, args.samples))
+    seeds = []
+    for s in range(jax.tree_util.tree_leaves(params["actor"])[0].shape[0]):
+        pick = lambda tree, s=s: jax.tree_util.tree_map(lambda x: x[s], tree)  # noqa: E731
+        seeds.append(jax.device_get(report_fn(pick(params["actor"]), pick(params["critic"]))))
+    seeds = [{k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in r.items()}
+             for r in seeds]
+    report: dict[str, Any] = {
+        "meta": {**evaluate.meta_for(run_dir, ecfg, len(seeds), 0.0, params.get("trained")),
+                 "states": int(len(episodes.block_ids)), "samples": args.samples,
+                 "random_grasps": args.random_grasps},
+        "seeds": seeds}
+    if args.random_grasps:
+        rg = random_grasp_success(env, args.random_grasps, jax.random.fold_in(key, 1))
+        report["random_grasps"] = {str(k): v for k, v in rg.items()}
+    report["meta"]["wall_s"] = time.time() - t0
+    out = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "diagnose.json").write_text(json.dumps(report, indent=2))
+    text = markdown(report)
+    (out / "diagnose.md").write_text(text)
+    print(text)
+    print(f"wrote {out}/diagnose.json, diagnose.md ({report['meta']['wall_s']:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
