@@ -1,0 +1,45 @@
+"""`python -m wce_mjx.probe`: the critic trained alone on random grasps."""
+
+import json
+
+import numpy as np
+import pytest
+
+from wce_mjx import probe
+
+
+def _auc_pairs(score, label):
+    pos, neg = score[label > 0.5], score[label <= 0.5]
+    wins = (pos[:, None] > neg[None, :]).sum() + 0.5 * (pos[:, None] == neg[None, :]).sum()
+    return wins / (len(pos) * len(neg))
+
+
+def test_roc_auc_matches_pairwise_count_with_ties():
+    rng = np.random.default_rng(0)
+    score = rng.integers(0, 5, 200).astype(float)  # many ties
+    label = (rng.random(200) < 0.3).astype(float)
+    assert probe.roc_auc(score, label) == pytest.approx(_auc_pairs(score, label), abs=1e-12)
+    assert probe.roc_auc(label, label) == 1.0
+    assert probe.roc_auc(-label, label) == 0.0
+    assert np.isnan(probe.roc_auc(score, np.zeros(200)))
+
+
+def test_probe_end_to_end_small(tmp_path):
+    out = tmp_path / "p"
+    assert probe.main(["--grasps", "64", "--heldout", "32", "--steps", "4", "--eval_every",
+                       "2", "--batch_size", "16", "--collect_batch", "32",
+                       "--env.camera.image_size", "16", "--out", str(out)]) == 0
+    rep = json.loads((out / "probe.json").read_text())
+    assert [r["step"] for r in rep["curve"]] == [2, 4]
+    assert 0 <= rep["positives"] <= 64 and 0 <= rep["heldout_positives"] <= 32
+    for r in rep["curve"]:
+        assert np.isfinite(r["train_loss"]) and np.isfinite(r["heldout"]["log_loss"])
+
+
+@pytest.mark.parametrize("argv,needle", [(["--batch_size", "0"], "batch_size"),
+                                         (["--grasps", "8", "--batch_size", "16"], "batch_size"),
+                                         (["--lr", "0"], "lr")])
+def test_bad_input(argv, needle, capsys):
+    with pytest.raises(SystemExit):
+        probe.main(argv)
+    assert needle in capsys.readouterr().err

@@ -1,0 +1,208 @@
+"""`python -m wce_mjx.probe`: can the paper's critic learn grasp success from random grasps?
+
+DDPG's critic starts from what the prefill and the early, nearly uniform exploration give it:
+random grasps, about 1% of which succeed (`wce_mjx.diagnose --random-grasps`). This probe
+takes DDPG's loop out of the question: it collects `grasps` uniform random grasps on the
+training blocks, trains the critic alone on them (BCE, Adam + L2, uniform minibatches, the
+DDPG defaults), and scores it every `eval_every` updates on `heldout` other random grasps:
+the ROC AUC of Q against the outcome (0.5 = chance) and the log loss against that of the
+base-rate predictor. A critic that cannot rank held-out grasps above chance from this data
+cannot steer an actor either; one that can says the failure lies in the loop.
+Writes probe.json (and prints a table) into --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from wce_mjx import cli
+from wce_mjx.config import ConfigError, EnvConfig, NetworkConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeConfig:
+    """The probe's data and training; the critic's settings default to DDPG's."""
+
+    grasps: int = 20_000  # uniform random grasps to learn from (training blocks)
+    heldout: int = 4_000  # other random grasps (new placements) to score on
+    steps: int = 5_000  # critic updates
+    batch_size: int = 256
+    lr: float = 1e-3
+    l2: float = 1e-4
+    eval_every: int = 500
+    collect_batch: int = 2_048  # worlds simulated at once
+    seed: int = 0
+    env: EnvConfig = EnvConfig()
+    net: NetworkConfig = NetworkConfig()
+
+    def validate(self) -> None:
+        for name in ("grasps", "heldout", "steps", "batch_size", "eval_every", "collect_batch"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ConfigError(f"{name}: must be a positive integer, got {v!r}")
+        if self.batch_size > self.grasps:
+            raise ConfigError(f"batch_size: must be <= grasps ({self.grasps}), "
+                              f"got {self.batch_size}")
+        if not self.lr > 0:
+            raise ConfigError(f"lr: must be > 0, got {self.lr}")
+        if not self.l2 >= 0:
+            raise ConfigError(f"l2: must be >= 0, got {self.l2}")
+        self.env.validate()
+        self.net.validate()
+
+
+def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
+    """Area under the ROC curve (ties count half); nan when one class is absent."""
+    score, label = np.asarray(score, np.float64), np.asarray(label) > 0.5
+    pos, neg = int(label.sum()), int((~label).sum())
+    if pos == 0 or neg == 0:
+        return float("nan")
+    order = np.argsort(score, kind="mergesort")
+    ranks = np.empty(len(score))
+    s = score[order]
+    i = 0
+    while i < len(s):  # average ranks over ties
+        j = i
+        while j + 1 < len(s) and s[j + 1] == s[i]:
+            j += 1
+        ranks[order[i:j + 1]] = 0.5 * (i + j) + 1.0
+        i = j + 1
+    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
+
+
+def collect(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarray]:
+    """n uniform random grasps: obs uint8 [n, S, S, 4], action [n, 3], reward [n] (host)."""
+    @jax.jit
+    def one(k):
+        k_reset, k_act, k_step = jax.random.split(k, 3)
+        carry = task.reset(k_reset, batch)
+        obs = task.observe(carry)
+        a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
+        return task.step(carry, obs, a, k_step)[1]
+
+    parts = [jax.device_get(one(k)) for k in jax.random.split(key, -(-n // batch))]
+    cat = lambda f: np.concatenate([getattr(p, f) for p in parts])[:n]  # noqa: E731
+    return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
+
+
+def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
+    """Collect, train the critic, score it; the probe.json content."""
+    from tqdm import tqdm
+
+    from wce_mjx.ddpg import adam_l2
+    from wce_mjx.env import GraspEnv
+    from wce_mjx.networks import make_networks
+    from wce_mjx.tasks import GraspTask
+
+    cfg.validate()
+    task = GraspTask(GraspEnv(cfg.env))
+    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
+    k_data, k_held, k_init, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 4)
+    t0 = time.time()
+    train = collect(task, k_data, cfg.grasps, min(cfg.collect_batch, cfg.grasps))
+    held = collect(task, k_held, cfg.heldout, min(cfg.collect_batch, cfg.heldout))
+    collect_s = time.time() - t0
+    _, critic = nets.init(k_init)
+    tx = adam_l2(cfg.lr, cfg.l2)
+    data = jax.device_put(train)
+
+    def loss_fn(p, obs, a, y):
+        logit = nets.q_logit_from_features(p, nets.features(p, obs), a)
+        return jnp.mean(optax.sigmoid_binary_cross_entropy(logit, y))
+
+    @jax.jit
+    def step(p, opt, k):
+        idx = jax.random.randint(k, (cfg.batch_size,), 0, cfg.grasps)
+        loss, g = jax.value_and_grad(loss_fn)(p, data["obs"][idx], data["action"][idx],
+                                              data["reward"][idx])
+        upd, opt = tx.update(g, opt, p)
+        return optax.apply_updates(p, upd), opt, loss
+
+    @jax.jit
+    def q_of(p, obs, a):
+        return nets.output(nets.q_logit_from_features(p, nets.features(p, obs), a))
+
+    def score(p, d):
+        q = np.concatenate([np.asarray(q_of(p, d["obs"][i:i + 1024], d["action"][i:i + 1024]))
+                            for i in range(0, len(d["reward"]), 1024)])
+        y = d["reward"]
+        qc = np.clip(q, 1e-7, 1 - 1e-7)
+        base = np.clip(train["reward"].mean(), 1e-7, 1 - 1e-7)
+        ll = float(-np.mean(y * np.log(qc) + (1 - y) * np.log(1 - qc)))
+        ll0 = float(-np.mean(y * np.log(base) + (1 - y) * np.log(1 - base)))
+        return {"auc": roc_auc(q, y), "log_loss": ll, "base_rate_log_loss": ll0,
+                "q_mean": float(q.mean())}
+
+    opt = tx.init(critic)
+    curve = []
+    t1 = time.time()
+    for i, k in enumerate(tqdm(jax.random.split(k_train, cfg.steps), desc="critic",
+                               disable=not progress), start=1):
+        critic, opt, loss = step(critic, opt, k)
+        if i % cfg.eval_every == 0 or i == cfg.steps:
+            curve.append({"step": i, "train_loss": float(loss),
+                          "train": score(critic, train), "heldout": score(critic, held)})
+    return {"config": cli.to_dict(cfg), "positives": int(train["reward"].sum()),
+            "heldout_positives": int(held["reward"].sum()), "collect_s": collect_s,
+            "train_s": time.time() - t1, "curve": curve}
+
+
+def markdown(rep: dict[str, Any], meta: dict[str, Any]) -> str:
+    c = rep["config"]
+    lines = [f"# Critic probe: {c['grasps']} random grasps ({rep['positives']} successes), "
+             f"{c['heldout']} held out ({rep['heldout_positives']})", "",
+             f"card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}; images "
+             f"{c['env']['camera']['image_size']}; batch {c['batch_size']}; lr {c['lr']}; "
+             f"l2 {c['l2']}.", "",
+             "| updates | train AUC | held-out AUC | held-out log loss (base rate) | "
+             "held-out mean Q |", "|---|---|---|---|---|"]
+    for r in rep["curve"]:
+        h = r["heldout"]
+        lines.append(f"| {r['step']} | {r['train']['auc']:.3f} | {h['auc']:.3f} | "
+                     f"{h['log_loss']:.4f} ({h['base_rate_log_loss']:.4f}) | {h['q_mean']:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    from wce_mjx.bench.report import provenance
+
+    parser = argparse.ArgumentParser(
+        prog="python -m wce_mjx.probe",
+        description="Train the paper's critic alone on uniform random grasps of the training "
+                    "blocks and score it on held-out random grasps (ROC AUC, log loss): can it "
+                    "learn where grasps succeed from the data DDPG starts with?")
+    parser.add_argument("--out", default="experiments/results/probe",
+                        help="results folder (default experiments/results/probe)")
+    cli.add_config_args(parser, ProbeConfig)
+    args = parser.parse_args(argv)
+    try:
+        cfg = cli.apply(ProbeConfig(), cli.overrides(args, ProbeConfig))
+        cfg.validate()
+    except (ConfigError, ValueError) as e:
+        parser.error(str(e))
+    rep = run(cfg)
+    meta = provenance()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "probe.json").write_text(json.dumps({"meta": meta, **rep}, indent=2))
+    text = markdown(rep, meta)
+    (out / "probe.md").write_text(text)
+    print(text)
+    print(f"wrote {out}/probe.json, probe.md (collect {rep['collect_s']:.1f} s, "
+          f"train {rep['train_s']:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
