@@ -113,7 +113,7 @@ def test_actor_loss_ascends_the_critic():
 def test_actor_objective_probability_scales_the_logit_gradient_by_the_sigmoid_slope():
     """On one state, d(-Q)/d(actor) = sigmoid'(logit) * d(-logit)/d(actor): where the critic
     is sure of failure (Q ~ 0) the probability objective barely moves the actor."""
-    logit_tr = _trainer()
+    logit_tr = _trainer(dataclasses.replace(SMALL, actor_objective="logit"))
     prob_tr = _trainer(dataclasses.replace(SMALL, actor_objective="probability"))
     state = jax.jit(logit_tr.init)(jax.random.PRNGKey(2))
     obs = state.replay.data.obs[:1]
@@ -201,9 +201,6 @@ def test_bad_settings_rejected_before_compile():
         _trainer(dataclasses.replace(SMALL, num_envs=0))
     with pytest.raises(ConfigError, match="actor_objective"):
         _trainer(dataclasses.replace(SMALL, actor_objective="q"))
-    with pytest.raises(ConfigError, match="actor_objective"):  # a value critic has no sigmoid
-        ddpg.make_trainer(dataclasses.replace(SMALL, actor_objective="probability"),
-                          make_networks(TINY, (8, 8, 4), 3, "value"), SpotTask())
 
 
 @pytest.mark.slow

@@ -166,11 +166,13 @@ class DDPGConfig:
     sigma_start: float = 0.5  # std of the Gaussian around the actor's action (action units)
     sigma_end: float = 0.015
     sigma_iters: int = 20_000
-    # what the actor ascends: "logit" (the critic's logit) or "probability" (its sigmoid, i.e.
-    # Q itself, as plain DDPG). With Adam the gradient's scale is normalised away, so the
-    # difference is where the critic knows nothing: the logit's gradient stays O(1) and steers
-    # the actor anyway, the probability's vanishes (~Q) and the L2 term pulls the actor back.
-    actor_objective: str = "logit"
+    # what the actor ascends: "probability" (Q = sigmoid of the critic's logit, as plain
+    # DDPG) or "logit" (the logit itself). With Adam the gradient's scale is normalised away;
+    # the difference is where the critic knows nothing: the logit's gradient stays O(1) and
+    # steers the actor anyway (into a corner of the action box, in the first paper-scale run),
+    # the probability's vanishes (~Q) and the L2 term pulls the actor back. README "Results".
+    # A value critic (e.g. Pendulum) has no sigmoid: its actor ascends the value either way.
+    actor_objective: str = "probability"
     # Search inside training (the paper's future work; "off" is the paper):
     # "explore": collected actions are WCE's action over the current critic, started from the
     #            actor's action, with the eps-Gaussian exploration on top;

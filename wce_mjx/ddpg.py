@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import optax
 
 from wce_mjx import replay as replay_lib
-from wce_mjx.config import ConfigError, DDPGConfig
+from wce_mjx.config import DDPGConfig
 from wce_mjx.networks import Networks, Params
 from wce_mjx.replay import Replay, Transition
 
@@ -184,14 +184,15 @@ class Trainer:
 
     def actor_loss(self, actor: Params, critic: Params, obs: jax.Array,
                    target: jax.Array | None = None) -> jax.Array:
-        """-mean of the critic's logit (or, with actor_objective "probability", its sigmoid) or
-        value at the actor's action; with a
+        """-mean of the critic's probability (actor_objective "probability") or logit
+        ("logit"), or of its value (a value critic), at the actor's action; with a
         `target` action [B, d] (search in training), plus distill_weight * distill_loss."""
         a = self.nets.actor(actor, obs)
         h = jax.lax.stop_gradient(self.nets.features(critic, obs))
         logit = self.nets.q_logit_from_features(critic, h, a)
-        loss = -jnp.mean(jax.nn.sigmoid(logit) if self.cfg.actor_objective == "probability"
-                         else logit)
+        use_probability = (self.cfg.actor_objective == "probability"
+                           and self.nets.critic_output == "probability")
+        loss = -jnp.mean(jax.nn.sigmoid(logit) if use_probability else logit)
         if target is not None:
             loss = loss + self.cfg.distill_weight * self.distill_loss(a, target)
         return loss
@@ -352,9 +353,6 @@ def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
     if tuple(nets.obs_shape) != tuple(task.obs_shape) or nets.action_dim != task.action_dim:
         raise ValueError(f"networks (obs {nets.obs_shape}, action {nets.action_dim}) do not match "
                          f"the task (obs {task.obs_shape}, action {task.action_dim})")
-    if cfg.actor_objective == "probability" and nets.critic_output != "probability":
-        raise ConfigError(f"actor_objective: 'probability' needs a probability critic; this "
-                          f"task's critic predicts a {nets.critic_output!r}")
     if nets.critic_output != task.critic_output:
         raise ValueError(f"critic_output {nets.critic_output!r} != task's {task.critic_output!r}")
     return Trainer(cfg=cfg, nets=nets, task=task, actor_tx=adam_l2(cfg.actor_lr, cfg.l2),
