@@ -234,3 +234,16 @@ def test_logger_without_tensorboardx_still_writes_jsonl(tmp_path, monkeypatch, c
     recs = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert [(r["seed"], r["critic_loss"]) for r in recs] == [(0, 0.5), (1, 0.25)]
     assert not (tmp_path / "tb").exists()
+
+
+def test_runs_written_before_actor_objective_resume_with_the_logit(tmp_path):
+    """actor_objective's default changed to 'probability'; a config.json without the field
+    (every run before it) keeps the logit objective it was trained with."""
+    cfg = tiny_cfg()
+    data = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    assert data["ddpg"]["actor_objective"] == "probability"
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert train.load_config(tmp_path).ddpg.actor_objective == "probability"
+    del data["ddpg"]["actor_objective"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert train.load_config(tmp_path).ddpg.actor_objective == "logit"

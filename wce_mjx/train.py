@@ -350,11 +350,19 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     return summary
 
 
+# DDPG fields whose default changed after runs had been written without them: such a run
+# resumes with the behaviour it was trained with, not the new default.
+PRE_FIELD_BEHAVIOUR = {"actor_objective": "logit"}
+
+
 def load_config(run_dir: Path) -> TrainConfig:
     path = run_dir / "config.json"
     if not path.exists():
         raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
-    return cli.from_dict(TrainConfig, json.loads(path.read_text()))
+    data = json.loads(path.read_text())
+    for field, value in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
+        data.setdefault("ddpg", {}).setdefault(field, value)
+    return cli.from_dict(TrainConfig, data)
 
 
 def resolve_run(name: str) -> Path:
