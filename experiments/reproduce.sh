@@ -13,9 +13,10 @@
 # so a run cut short by --time-limit continues with the same command.
 #
 # Results: experiments/results/paper/ (and, when $OUT is set, as one archive $OUT/paper.tar.gz
-# plus $OUT/run.tar with the run's config, metrics and exported parameters, ~45 MB for 5 seeds).
+# plus $OUT/run.tar.part-aa, -ab, ...: the run's config, metrics and exported parameters, ~45 MB
+# for 5 seeds, in 15 MiB parts; `cat run.tar.part-* | tar -x -C experiments/runs` unpacks them).
 # The device tool runs one command for at most 10 minutes: if training does not fit with the
-# evaluation, run `train` in one call and `eval` in the next, with the returned run.tar
+# evaluation, run `train` in one call and `eval` in the next, with the returned run.tar parts
 # unpacked into experiments/runs/ and carried. On a machine with the carried wheels in .whl/,
 # they are installed first (see ../shared/tools/gpu-wheels).
 set -euo pipefail
@@ -81,7 +82,8 @@ if [ "$stage" = all ] || [ "$stage" = train ]; then
     for f in config.json metrics.jsonl summary.json export; do
       [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
     done
-    tar -C experiments/runs -cf "$OUT/run.tar" "${files[@]}"
+    # in parts of 15 MiB (the device tool returns files of at most 16 MiB; 5 seeds ~45 MB)
+    tar -C experiments/runs -cf - "${files[@]}" | split -b 15m - "$OUT/run.tar.part-"
   fi
 fi
 if [ "$stage" = all ] || [ "$stage" = eval ]; then

@@ -17,7 +17,8 @@
 #   distill and both. Mode off is the run $OFF_RUN (default `paper`, from reproduce.sh): a
 #   finished one is reused as it is, a stopped one resumed, a missing one trained here.
 # eval MODE: python -m wce_mjx.evaluate --run sit-MODE --out $RES/MODE (approaches
-#   $APPROACHES, default DDPG,DDPG-WCE; $EVAL_ARGS appended). For off, an evaluation in
+#   $APPROACHES, default DDPG,CE,DDPG-CE,DDPG-WCE: SL is not trained per mode; $EVAL_ARGS
+#   appended). For off, an evaluation in
 #   $OFF_RES (default experiments/results/paper) that has table1_outcomes.npz is reused when
 #   EVAL_ARGS is empty (set REEVAL_OFF=1 to evaluate into $RES/off instead).
 # report: python -m wce_mjx.compare over the modes of $MODES that have been evaluated, against
@@ -41,9 +42,10 @@
 # A stage cut short exits with status 130 and says so; call it again to continue. A stopped
 # run resumes from its checkpoints (replay buffer included, too large to carry), so only on
 # the same warm machine (experiments/runs/ stays there between calls). With $OUT set,
-# the run logs are copied to $OUT/progress/ every 15 s, `train` leaves $OUT/run-<name>.tar
-# (config, metrics, summary, exported parameters: unpack it into experiments/runs/ and carry
-# it if `eval` must run on a fresh machine), and every stage leaves $RES as
+# the run logs are copied to $OUT/progress/ every 15 s, `train` leaves $OUT/run-<name>.tar in
+# 15 MiB parts run-<name>.tar.part-aa, -ab, ... (config, metrics, summary, exported parameters:
+# `cat run-<name>.tar.part-* | tar -x -C experiments/runs` and carry it if `eval` must run on
+# a fresh machine), and every stage leaves $RES as
 # $OUT/search-in-training.tar.gz. On a machine with the carried wheels in .whl/, they are
 # installed first (see ../shared/tools/gpu-wheels). `report` needs no accelerator.
 set -euo pipefail
@@ -55,7 +57,7 @@ WEIGHTS=${WEIGHTS:-0.1 1 10}
 MODES=${MODES:-off explore distill both}
 OFF_RUN=${OFF_RUN:-paper}
 OFF_RES=${OFF_RES:-experiments/results/paper}
-APPROACHES=${APPROACHES:-DDPG,DDPG-WCE}
+APPROACHES=${APPROACHES:-DDPG,CE,DDPG-CE,DDPG-WCE}  # SL does not depend on the mode
 EVAL_ARGS=${EVAL_ARGS:-}
 PREFIX=${PREFIX:-sit}  # run folders $PREFIX-MODE, $PREFIX-sweep-w<W> under experiments/runs/
 case "$stage" in
@@ -209,7 +211,9 @@ train)
     for f in config.json metrics.jsonl summary.json export; do
       if [ -e "experiments/runs/$name/$f" ]; then files+=("$name/$f"); fi
     done
-    if [ ${#files[@]} -gt 0 ]; then tar -C experiments/runs -cf "$OUT/run-$name.tar" "${files[@]}"; fi
+    if [ ${#files[@]} -gt 0 ]; then  # in parts of 15 MiB: the device returns files <= 16 MiB
+      tar -C experiments/runs -cf - "${files[@]}" | split -b 15m - "$OUT/run-$name.tar.part-"
+    fi
   fi
   if [ "$stopped" = 130 ]; then
     echo "$name unfinished: run the same command again to continue"; exit 130
