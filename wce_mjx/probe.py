@@ -41,7 +41,9 @@ class ProbeConfig:
     lr: float = 1e-3
     l2: float = 1e-4
     eval_every: int = 500
-    collect_batch: int = 2_048  # worlds simulated at once
+    # worlds simulated at once; on the 2-core CPU a batch of 1,000 hung this session (every
+    # thread in a futex wait, load 0; not investigated) while 250 worked: use ~250 there
+    collect_batch: int = 2_048
     seed: int = 0
     env: EnvConfig = EnvConfig()
     net: NetworkConfig = NetworkConfig()
