@@ -136,6 +136,15 @@ class TrainState:
     iteration: jax.Array  # int32 [], updates done so far
 
 
+SATURATED = 0.99  # an action coordinate beyond this counts as at the edge of tanh
+
+
+def saturated_share(actions: jax.Array) -> jax.Array:
+    """Share of actions [..., d] with a coordinate beyond SATURATED: an actor stuck in a
+    corner of the action box gives 1."""
+    return jnp.mean(jnp.any(jnp.abs(actions) > SATURATED, axis=-1).astype(jnp.float32))
+
+
 def adam_l2(lr: float, l2: float) -> optax.GradientTransformation:
     """Adam with (coupled) L2 regularisation of coefficient l2."""
     return optax.chain(optax.add_decayed_weights(l2), optax.adam(lr))
@@ -247,12 +256,14 @@ class Trainer:
     # --- collection
 
     def collect(self, state: TrainState, key: chex.PRNGKey,
-                policy: Callable[[jax.Array, chex.PRNGKey], jax.Array]
-                ) -> tuple[Any, Transition]:
+                policy: Callable[[jax.Array, chex.PRNGKey], tuple[jax.Array, dict]]
+                ) -> tuple[Any, Transition, dict]:
+        """One step of every world with policy(obs, key) -> (actions, metrics) ->
+        (carry, transitions, the policy's metrics)."""
         k_act, k_step = jax.random.split(key)
         obs = self.task.observe(state.carry)
-        action = policy(obs, k_act)
-        return self.task.step(state.carry, obs, action, k_step)
+        action, metrics = policy(obs, k_act)
+        return (*self.task.step(state.carry, obs, action, k_step), metrics)
 
     def collect_round(self, state: TrainState
                       ) -> tuple[TrainState, chex.PRNGKey, dict[str, jax.Array]]:
@@ -262,23 +273,20 @@ class Trainer:
         key, k_collect, k_update = jax.random.split(state.key, 3)
         sched = schedules(cfg, state.iteration)
 
-        def policy(obs: jax.Array, k: chex.PRNGKey) -> jax.Array:
+        def policy(obs: jax.Array, k: chex.PRNGKey) -> tuple[jax.Array, dict]:
             a = self.nets.actor(state.agent.actor, obs)
+            metrics = {"actor_saturated": saturated_share(a)}
             if cfg.search_in_training in ("explore", "both"):
                 k, k_search = jax.random.split(k)
                 a = self.searched(state.agent.critic, obs, a, k_search)
-            return explore(k, a, sched["eps"], sched["sigma"], self.task.periodic_dims)
+            return explore(k, a, sched["eps"], sched["sigma"], self.task.periodic_dims), metrics
 
-        carry, transitions = self.collect(state, k_collect, policy)
+        carry, transitions, policy_metrics = self.collect(state, k_collect, policy)
         state = state.replace(replay=replay_lib.add(state.replay, transitions), carry=carry,
                               key=key)
-        # the greedy actions' share at the edge of tanh (|a| > 0.99 in any coordinate): a
-        # saturated actor sits in a corner of the action box (one forward of num_envs states)
-        greedy = self.nets.actor(state.agent.actor, transitions.obs)
-        saturated = jnp.mean(jnp.any(jnp.abs(greedy) > 0.99, axis=-1).astype(jnp.float32))
         return state, k_update, {"eps": sched["eps"], "sigma": sched["sigma"],
                                  "explore_reward": jnp.mean(transitions.reward),
-                                 "actor_saturated": saturated}
+                                 **policy_metrics}
 
     def update_round(self, state: TrainState, k_update: chex.PRNGKey
                      ) -> tuple[TrainState, dict[str, jax.Array]]:
@@ -320,19 +328,19 @@ class Trainer:
         state = TrainState(agent=agent, replay=replay_lib.init(example, cfg.buffer_size),
                            carry=carry, key=key, iteration=jnp.zeros((), jnp.int32))
 
-        def uniform(obs: jax.Array, k: chex.PRNGKey) -> jax.Array:
+        def uniform(obs: jax.Array, k: chex.PRNGKey) -> tuple[jax.Array, dict]:
             return jax.random.uniform(k, (obs.shape[0], self.task.action_dim), minval=-1.0,
-                                      maxval=1.0)
+                                      maxval=1.0), {}
 
         def fill(s: TrainState, k: chex.PRNGKey) -> tuple[TrainState, None]:
-            carry, tr = self.collect(s, k, uniform)
+            carry, tr, _ = self.collect(s, k, uniform)
             return s.replace(carry=carry, replay=replay_lib.add(s.replay, tr)), None
 
         rounds, rest = divmod(cfg.prefill, cfg.num_envs)
         keys = jax.random.split(k_fill, rounds + 1)
         state, _ = jax.lax.scan(fill, state, keys[:rounds])
         if rest:  # a last, partial round: keep the first `rest` of num_envs grasps
-            carry, tr = self.collect(state, keys[rounds], uniform)
+            carry, tr, _ = self.collect(state, keys[rounds], uniform)
             tr = jax.tree_util.tree_map(lambda x: x[:rest], tr)
             state = state.replace(carry=carry, replay=replay_lib.add(state.replay, tr))
         return state

@@ -29,8 +29,7 @@ import numpy as np
 
 from wce_mjx import blocks, evaluate
 from wce_mjx.config import ConfigError, EvalConfig
-
-SATURATED = 0.99  # |a| above this in any coordinate counts as saturated
+from wce_mjx.ddpg import saturated_share
 
 
 def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: jax.Array,
@@ -48,7 +47,7 @@ def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: 
     best = uniform[jnp.arange(e), jnp.argmax(logit, axis=1)]
     dist = lambda act: jnp.linalg.norm(act[:, :2] * workspace_half - com_xy, axis=-1)  # noqa: E731
     return {
-        "actor_saturated": jnp.mean(jnp.any(jnp.abs(a) > SATURATED, axis=-1)),
+        "actor_saturated": saturated_share(a),
         "actor_mean_action": jnp.mean(a, axis=0),
         "actor_dist_to_com_m": jnp.median(dist(a)),
         "q_at_actor_mean": jnp.mean(q_actor),
@@ -106,10 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                     "blocks (saturation, Q levels, whether the critic's ranking finds the "
                     "block), and optionally the success of uniform random grasps per block. "
                     "Writes diagnose.{json,md}.")
-    parser.add_argument("--run", default="latest",
-                        help="run folder (name under experiments/runs/, path, or 'latest')")
-    parser.add_argument("--out", default=None,
-                        help="results folder (default experiments/results/<run name>)")
+    evaluate.add_run_args(parser)
     parser.add_argument("--episodes", type=int, default=12,
                         help="placements per training block (default 12)")
     parser.add_argument("--samples", type=int, default=256,

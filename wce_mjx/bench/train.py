@@ -157,7 +157,7 @@ def collect_fn(cfg: TrainConfig) -> tuple[Any, Any]:
 
     def collect(s):
         def policy(obs, k):
-            return ddpg.explore(k, nets.actor(s.agent.actor, obs), 0.5, 0.1, (2,))
+            return ddpg.explore(k, nets.actor(s.agent.actor, obs), 0.5, 0.1, (2,)), {}
         return tr.collect(s, key, policy)[1].reward
 
     return jax.jit(jax.vmap(collect)), state
