@@ -321,16 +321,21 @@ def unfinished_note(meta: dict[str, Any]) -> list[str]:
     return [f"**Unfinished run**: {', '.join(short)}.", ""] if short else []
 
 
+def add_run_args(parser: argparse.ArgumentParser) -> None:
+    """--run and --out, as every command that reads a trained run takes them."""
+    parser.add_argument("--run", default="latest",
+                        help="run folder (name under experiments/runs/, path, or 'latest')")
+    parser.add_argument("--out", default=None,
+                        help="results folder (default experiments/results/<run name>)")
+
+
 def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
                    check: Callable[[argparse.Namespace], None] | None = None
                    ) -> tuple[argparse.Namespace, EvalConfig, tuple[Any, Any, dict, Path]] | int:
     """The command line shared by evaluate and ablate: --run, --out, --devices,
     --distributed and every EvalConfig field. Bad input exits with a message (status 2)
     before anything is compiled; a missing or corrupt run returns status 1."""
-    parser.add_argument("--run", default="latest",
-                        help="run folder (name under experiments/runs/, path, or 'latest')")
-    parser.add_argument("--out", default=None,
-                        help="results folder (default experiments/results/<run name>)")
+    add_run_args(parser)
     sharding.add_device_args(parser)
     # the switches are set per approach / variant, so they are not flags here
     cli.add_config_args(parser, EvalConfig, skip=("search.actor_init", "search.weighted",
