@@ -38,7 +38,8 @@ def test_probe_end_to_end_small(tmp_path):
 
 @pytest.mark.parametrize("argv,needle", [(["--batch_size", "0"], "batch_size"),
                                          (["--grasps", "8", "--batch_size", "16"], "batch_size"),
-                                         (["--lr", "0"], "lr")])
+                                         (["--lr", "0"], "lr"),
+                                         (["--positive_share", "1"], "positive_share")])
 def test_bad_input(argv, needle, capsys):
     with pytest.raises(SystemExit):
         probe.main(argv)

@@ -41,6 +41,9 @@ class ProbeConfig:
     lr: float = 1e-3
     l2: float = 1e-4
     eval_every: int = 500
+    # share of each minibatch drawn from the successful grasps (0 = uniform minibatches, the
+    # data as it comes; 0.5 = half successes): does the critic fail for want of positives?
+    positive_share: float = 0.0
     # worlds simulated at once; on the 2-core CPU a batch of 1,000 hung this session (every
     # thread in a futex wait, load 0; not investigated) while 250 worked: use ~250 there
     collect_batch: int = 2_048
@@ -60,6 +63,8 @@ class ProbeConfig:
             raise ConfigError(f"lr: must be > 0, got {self.lr}")
         if not self.l2 >= 0:
             raise ConfigError(f"l2: must be >= 0, got {self.l2}")
+        if not 0.0 <= self.positive_share < 1.0:
+            raise ConfigError(f"positive_share: must be in [0, 1), got {self.positive_share}")
         self.env.validate()
         self.net.validate()
 
@@ -110,6 +115,8 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
     _, critic = nets.init(k_init)
     tx = adam_l2(cfg.lr, cfg.l2)
     data = jax.device_put(train)
+    pos_idx = jnp.asarray(np.flatnonzero(train["reward"] > 0.5))
+    n_pos = int(round(cfg.positive_share * cfg.batch_size)) if pos_idx.size else 0
 
     def loss_fn(p, obs, a, y):
         logit = nets.q_logit_from_features(p, nets.features(p, obs), a)
@@ -117,7 +124,11 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
 
     @jax.jit
     def step(p, opt, k):
-        idx = jax.random.randint(k, (cfg.batch_size,), 0, cfg.grasps)
+        k_any, k_pos = jax.random.split(k)
+        idx = jax.random.randint(k_any, (cfg.batch_size - n_pos,), 0, cfg.grasps)
+        if n_pos:  # a fixed share of successes in every minibatch
+            idx = jnp.concatenate([idx, pos_idx[jax.random.randint(k_pos, (n_pos,), 0,
+                                                                   pos_idx.size)]])
         loss, g = jax.value_and_grad(loss_fn)(p, data["obs"][idx], data["action"][idx],
                                               data["reward"][idx])
         upd, opt = tx.update(g, opt, p)
@@ -158,7 +169,8 @@ def markdown(rep: dict[str, Any], meta: dict[str, Any]) -> str:
              f"{c['heldout']} held out ({rep['heldout_positives']})", "",
              f"card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}; images "
              f"{c['env']['camera']['image_size']}; batch {c['batch_size']}; lr {c['lr']}; "
-             f"l2 {c['l2']}.", "",
+             f"l2 {c['l2']}; successes per minibatch "
+             f"{'as drawn' if not c.get('positive_share') else c['positive_share']}.", "",
              "| updates | train AUC | held-out AUC | held-out log loss (base rate) | "
              "held-out mean Q |", "|---|---|---|---|---|"]
     for r in rep["curve"]:
