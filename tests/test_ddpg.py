@@ -113,8 +113,9 @@ def test_actor_loss_ascends_the_critic():
 def test_actor_objective_probability_scales_the_logit_gradient_by_the_sigmoid_slope():
     """On one state, d(-Q)/d(actor) = sigmoid'(logit) * d(-logit)/d(actor): where the critic
     is sure of failure (Q ~ 0) the probability objective barely moves the actor."""
-    logit_tr = _trainer(dataclasses.replace(SMALL, actor_objective="logit"))
-    prob_tr = _trainer(dataclasses.replace(SMALL, actor_objective="probability"))
+    pure = dataclasses.replace(SMALL, actor_preact_l2=0.0)  # the objectives alone
+    logit_tr = _trainer(dataclasses.replace(pure, actor_objective="logit"))
+    prob_tr = _trainer(dataclasses.replace(pure, actor_objective="probability"))
     state = jax.jit(logit_tr.init)(jax.random.PRNGKey(2))
     obs = state.replay.data.obs[:1]
     agent = state.agent
@@ -128,6 +129,41 @@ def test_actor_objective_probability_scales_the_logit_gradient_by_the_sigmoid_sl
                     strict=True):
         np.testing.assert_allclose(np.asarray(y), q * (1 - q) * np.asarray(x), rtol=1e-4,
                                    atol=1e-9)
+
+
+def test_actor_preact_l2_adds_the_preactivation_penalty_and_unsaturates_the_actor():
+    """actor_preact_l2 adds c * mean |u|^2 (u before the tanh); from a saturated actor, whose
+    tanh passes almost no critic gradient, its updates bring the actions back inside."""
+    fast = dataclasses.replace(SMALL, actor_lr=1e-2, actor_preact_l2=0.0)
+    plain, pen = _trainer(fast), _trainer(dataclasses.replace(fast, actor_preact_l2=0.01))
+    state = jax.jit(plain.init)(jax.random.PRNGKey(3))
+    obs = state.replay.data.obs[:16]
+    agent = state.agent
+    u = plain.nets.actor_preactivation(agent.actor, obs)
+    np.testing.assert_allclose(np.asarray(plain.nets.actor(agent.actor, obs)),
+                               np.tanh(np.asarray(u)), rtol=1e-6)
+    big = _trainer(dataclasses.replace(fast, actor_preact_l2=1e4))  # float32: no cancellation
+    extra = float(big.actor_loss(agent.actor, agent.critic, obs)
+                  - plain.actor_loss(agent.actor, agent.critic, obs))
+    assert extra == pytest.approx(1e4 * float(jnp.mean(jnp.sum(u ** 2, -1))), rel=1e-4)
+    # saturate: push the output bias far out, so every action is at a corner
+    head = agent.actor["head"]["params"]
+    last = sorted(k for k in head if k.startswith("Dense"))[-1]
+    sat = jax.tree_util.tree_map(lambda x: x, agent.actor)
+    sat["head"]["params"][last]["bias"] = jnp.full_like(head[last]["bias"], 4.0)
+    import optax
+
+    def run(tr):
+        p, opt = sat, tr.actor_tx.init(sat)
+        for _ in range(100):
+            g = jax.grad(tr.actor_loss)(p, agent.critic, obs)
+            upd, opt = tr.actor_tx.update(g, opt, p)
+            p = optax.apply_updates(p, upd)
+        return float(ddpg.saturated_share(tr.nets.actor(p, obs)))
+
+    assert float(ddpg.saturated_share(plain.nets.actor(sat, obs))) == 1.0
+    assert run(plain) == 1.0  # the critic's gradient alone cannot get out of the corner
+    assert run(pen) == 0.0
 
 
 def test_chunk_reports_the_actors_saturation():
@@ -201,6 +237,8 @@ def test_bad_settings_rejected_before_compile():
         _trainer(dataclasses.replace(SMALL, num_envs=0))
     with pytest.raises(ConfigError, match="actor_objective"):
         _trainer(dataclasses.replace(SMALL, actor_objective="q"))
+    with pytest.raises(ConfigError, match="actor_preact_l2"):
+        _trainer(dataclasses.replace(SMALL, actor_preact_l2=-1.0))
 
 
 @pytest.mark.slow

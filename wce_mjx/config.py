@@ -173,6 +173,11 @@ class DDPGConfig:
     # the probability's vanishes (~Q) and the L2 term pulls the actor back. README "Results".
     # A value critic (e.g. Pendulum) has no sigmoid: its actor ascends the value either way.
     actor_objective: str = "probability"
+    # coefficient of mean(u^2) added to the actor's loss, u the actor's output before its
+    # tanh (0 = plain DDPG). A saturated tanh passes no gradient, so an actor pushed into a
+    # corner of the action box cannot come back even once the critic learns the corner fails;
+    # this keeps |u| small unless the critic's gradient outweighs it. README "Choices".
+    actor_preact_l2: float = 0.01
     # Search inside training (the paper's future work; "off" is the paper):
     # "explore": collected actions are WCE's action over the current critic, started from the
     #            actor's action, with the eps-Gaussian exploration on top;
@@ -188,6 +193,9 @@ class DDPGConfig:
         _check(self.search_in_training in ("off", "explore", "distill", "both"),
                f"{prefix}.search_in_training",
                f"must be off, explore, distill or both, got {self.search_in_training!r}")
+        _check(self.actor_preact_l2 >= 0 and math.isfinite(self.actor_preact_l2),
+               f"{prefix}.actor_preact_l2",
+               f"must be finite and >= 0, got {self.actor_preact_l2}")
         _check(self.distill_weight >= 0 and math.isfinite(self.distill_weight),
                f"{prefix}.distill_weight", f"must be finite and >= 0, got {self.distill_weight}")
         self.train_search.validate(f"{prefix}.train_search")

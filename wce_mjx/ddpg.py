@@ -194,14 +194,18 @@ class Trainer:
     def actor_loss(self, actor: Params, critic: Params, obs: jax.Array,
                    target: jax.Array | None = None) -> jax.Array:
         """-mean of the critic's probability (actor_objective "probability") or logit
-        ("logit"), or of its value (a value critic), at the actor's action; with a
-        `target` action [B, d] (search in training), plus distill_weight * distill_loss."""
-        a = self.nets.actor(actor, obs)
+        ("logit"), or of its value (a value critic), at the actor's action, plus
+        actor_preact_l2 * mean |u|^2 (u the actor's pre-tanh output); with a `target`
+        action [B, d] (search in training), plus distill_weight * distill_loss."""
+        u = self.nets.actor_preactivation(actor, obs)
+        a = jnp.tanh(u)
         h = jax.lax.stop_gradient(self.nets.features(critic, obs))
         logit = self.nets.q_logit_from_features(critic, h, a)
         use_probability = (self.cfg.actor_objective == "probability"
                            and self.nets.critic_output == "probability")
         loss = -jnp.mean(jax.nn.sigmoid(logit) if use_probability else logit)
+        if self.cfg.actor_preact_l2:  # a Python constant: no branch in the compiled code
+            loss = loss + self.cfg.actor_preact_l2 * jnp.mean(jnp.sum(jnp.square(u), axis=-1))
         if target is not None:
             loss = loss + self.cfg.distill_weight * self.distill_loss(a, target)
         return loss

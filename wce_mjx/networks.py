@@ -234,9 +234,14 @@ class Networks:
             raise ValueError(f"{which}: does not match these networks' parameters "
                              f"(obs {self.obs_shape}, action {self.action_dim})")
 
-    def actor(self, params: Params, obs: jax.Array) -> jax.Array:
+    def actor_preactivation(self, params: Params, obs: jax.Array) -> jax.Array:
+        """The actor's output before its tanh, [B, action_dim] (unbounded)."""
         h = self.trunk.apply(params["trunk"], obs)
-        return jnp.tanh(self.actor_head.apply(params["head"], h))
+        return self.actor_head.apply(params["head"], h)
+
+    def actor(self, params: Params, obs: jax.Array) -> jax.Array:
+        """Actions [B, action_dim] in [-1, 1] (tanh of the preactivation)."""
+        return jnp.tanh(self.actor_preactivation(params, obs))
 
     def features(self, params: Params, obs: jax.Array) -> jax.Array:
         return self.trunk.apply(params["trunk"], obs)

@@ -352,7 +352,7 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
 
 # DDPG fields whose default changed after runs had been written without them: such a run
 # resumes with the behaviour it was trained with, not the new default.
-PRE_FIELD_BEHAVIOUR = {"actor_objective": "logit"}
+PRE_FIELD_BEHAVIOUR = {"actor_objective": "logit", "actor_preact_l2": 0.0}
 
 
 def load_config(run_dir: Path) -> TrainConfig:
