@@ -1,38 +1,59 @@
 #!/usr/bin/env bash
-# CPU A/B of --ddpg.actor_objective (logit vs probability) on a small version of the paper's
-# run: 32x32 images, batch 32, replay 1024 prefilled with 512, 32 worlds, 3,200 iterations
-# with the eps / sigma / beta schedules scaled to 1,280 (paper: 50k and 20k). About 10 min
-# per run on 2 cores. Writes experiments/results/cpu-ab/{logit,probability}/diagnose.* and
-# summary.{json,md}: greedy-phase success of the collected grasps (after the schedules end)
-# with an exact two-sided Fisher test, and the actors' saturation.
-#   usage: bash experiments/cpu_ab.sh [--skip-train]
+# CPU A/Bs of DDPG settings on a small version of the paper's run: 32x32 images, batch 32,
+# replay 1024 prefilled with 512, 32 worlds, 3,200 iterations with the eps / sigma / beta
+# schedules scaled to 1,280 (paper: 50k and 20k). About 10 min per run on 2 cores.
+#   AB=objective (default): --ddpg.actor_objective logit vs probability (no pre-tanh penalty,
+#                           as when it was measured) -> experiments/results/cpu-ab/
+#   AB=preact:              --ddpg.actor_preact_l2 0 vs 0.01, camera fovy 24 deg (the
+#                           workspace fills more of the image) -> experiments/results/cpu-preact/
+#   AB=workspace:           a 10 x 10 cm workspace (fovy 16 deg) vs the paper's 30 x 30 cm
+#                           (fovy 24 deg), both without the penalty: does the loop learn when
+#                           grasps succeed more often? -> experiments/results/cpu-workspace/
+# Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md}: greedy-phase success
+# of the collected grasps (after the schedules end) with an exact two-sided Fisher test, and
+# the actors' saturation.
+#   usage: [AB=objective|preact|workspace] bash experiments/cpu_ab.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
-RES=experiments/results/cpu-ab
+AB=${AB:-objective}
+case "$AB" in
+  objective) RES=experiments/results/cpu-ab; names=(logit probability); common=()
+    flags=("--ddpg.actor_objective logit --ddpg.actor_preact_l2 0"
+           "--ddpg.actor_objective probability --ddpg.actor_preact_l2 0") ;;
+  preact) RES=experiments/results/cpu-preact; names=(preact0 preact0.01)
+    common=(--env.camera.fovy_deg 24)
+    flags=("--ddpg.actor_preact_l2 0" "--ddpg.actor_preact_l2 0.01") ;;
+  workspace) RES=experiments/results/cpu-workspace; names=(ws05 preact0); common=()
+    flags=("--env.workspace_half 0.05 --env.camera.fovy_deg 16 --ddpg.actor_preact_l2 0"
+           "--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0") ;;  # preact0 = AB=preact's A
+  *) echo "AB must be objective, preact or workspace, got $AB" >&2; exit 2 ;;
+esac
 mkdir -p "$RES"
-for obj in logit probability; do
+for i in 0 1; do
+  name=${names[$i]}
   if [ "${1:-}" != --skip-train ]; then
-    rm -rf "experiments/runs/cpu-ab-$obj"
-    $PY -m wce_mjx.train --preset smoke --run_name "cpu-ab-$obj" --train_sl false \
+    rm -rf "experiments/runs/cpu-ab-$name"
+    # shellcheck disable=SC2086
+    $PY -m wce_mjx.train --preset smoke --run_name "cpu-ab-$name" --train_sl false \
       --eval_every 0 --ddpg.iterations 3200 --ddpg.batch_size 32 --ddpg.buffer_size 1024 \
       --ddpg.prefill 512 --ddpg.num_envs 32 --ddpg.per_beta_iters 1280 --ddpg.eps_iters 1280 \
       --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 \
-      --ddpg.actor_objective "$obj"
+      "${common[@]}" ${flags[$i]}
   fi
-  $PY -m wce_mjx.diagnose --run "cpu-ab-$obj" --out "$RES/$obj" --episodes 30
-  cp "experiments/runs/cpu-ab-$obj/metrics.jsonl" "$RES/$obj/"
+  $PY -m wce_mjx.diagnose --run "cpu-ab-$name" --out "$RES/$name" --episodes 30
+  cp "experiments/runs/cpu-ab-$name/metrics.jsonl" "$RES/$name/"
 done
-$PY - "$RES" <<'PYEOF'
+$PY - "$RES" "${names[@]}" "$AB" <<'PYEOF'
 import json, math, sys
 from pathlib import Path
-res = Path(sys.argv[1])
+res, names, ab = Path(sys.argv[1]), sys.argv[2:4], sys.argv[4]
 def fisher(a, n1, b, n2):  # two-sided exact test of a/n1 vs b/n2
     k, n = a + b, n1 + n2
     p = lambda x: math.comb(n1, x) * math.comb(n2, k - x) / math.comb(n, k)
     obs = p(a)
     return sum(p(x) for x in range(max(0, k - n2), min(k, n1) + 1) if p(x) <= obs * (1 + 1e-9))
 out, rows = {}, []
-for obj in ("logit", "probability"):
+for obj in names:
     recs = [json.loads(l) for l in (res / obj / "metrics.jsonl").read_text().splitlines()]
     recs = [r for r in recs if r["phase"] == "ddpg"]
     late = [r for r in recs if r["iteration"] > 1280]  # schedules ended: eps 0.05
@@ -41,12 +62,12 @@ for obj in ("logit", "probability"):
     diag = json.loads((res / obj / "diagnose.json").read_text())["seeds"][0]
     out[obj] = {"late_grasps": n, "late_successes": s, "late_rate": s / n,
                 "saturated_final": recs[-1]["actor_saturated"], **diag}
-out["fisher_p"] = fisher(out["logit"]["late_successes"], out["logit"]["late_grasps"],
-                         out["probability"]["late_successes"], out["probability"]["late_grasps"])
+a, b = out[names[0]], out[names[1]]
+out["fisher_p"] = fisher(a["late_successes"], a["late_grasps"], b["late_successes"], b["late_grasps"])
 (res / "summary.json").write_text(json.dumps(out, indent=2))
-lines = ["| actor_objective | collected-grasp success, iterations 1,281-3,200 | actor saturated "
+lines = [f"| {'actor_objective' if ab == 'objective' else 'variant'} | collected-grasp success, iterations 1,281-3,200 | actor saturated "
          "(diagnose) | actor / best-uniform / uniform distance to COM (m) |", "|---|---|---|---|"]
-for obj in ("logit", "probability"):
+for obj in names:
     o = out[obj]
     lines.append(f"| {obj} | {o['late_successes']}/{o['late_grasps']} = {100*o['late_rate']:.2f}% | "
                  f"{100*o['actor_saturated']:.0f}% | {o['actor_dist_to_com_m']:.3f} / "
