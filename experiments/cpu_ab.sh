@@ -9,10 +9,12 @@
 #   AB=workspace:           a 10 x 10 cm workspace (fovy 16 deg) vs the paper's 30 x 30 cm
 #                           (fovy 24 deg), both without the penalty: does the loop learn when
 #                           grasps succeed more often? -> experiments/results/cpu-workspace/
+#   AB=l2:                  --ddpg.l2 1e-4 (default) vs 1e-3, as AB=preact's B: does a stronger
+#                           L2 stop the critic memorising its 1,024 grasps? -> results/cpu-l2/
 # Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md}: greedy-phase success
 # of the collected grasps (after the schedules end) with an exact two-sided Fisher test, and
 # the actors' saturation.
-#   usage: [AB=objective|preact|workspace] bash experiments/cpu_ab.sh [--skip-train]
+#   usage: [AB=objective|preact|workspace|l2] bash experiments/cpu_ab.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 AB=${AB:-objective}
@@ -26,7 +28,10 @@ case "$AB" in
   workspace) RES=experiments/results/cpu-workspace; names=(ws05 preact0); common=()
     flags=("--env.workspace_half 0.05 --env.camera.fovy_deg 16 --ddpg.actor_preact_l2 0"
            "--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0") ;;  # preact0 = AB=preact's A
-  *) echo "AB must be objective, preact or workspace, got $AB" >&2; exit 2 ;;
+  l2) RES=experiments/results/cpu-l2; names=(preact0.01 l2-1e-3)
+    common=(--env.camera.fovy_deg 24)  # preact0.01 = AB=preact's B
+    flags=("--ddpg.actor_preact_l2 0.01 --ddpg.l2 1e-4" "--ddpg.actor_preact_l2 0.01 --ddpg.l2 1e-3") ;;
+  *) echo "AB must be objective, preact, workspace or l2, got $AB" >&2; exit 2 ;;
 esac
 mkdir -p "$RES"
 for i in 0 1; do

@@ -13,10 +13,16 @@
 # so a run cut short by --time-limit continues with the same command.
 #
 # Results: experiments/results/paper/ (and, when $OUT is set, as one archive $OUT/paper.tar.gz
-# plus $OUT/run.tar.part-aa, -ab, ...: the run's config, metrics and exported parameters, ~45 MB
-# for 5 seeds, in 15 MiB parts; `cat run.tar.part-* | tar -x -C experiments/runs` unpacks them).
+# plus $OUT/run.tgz.part-aa, -ab, ...: the run's config, metrics and exported parameters, ~45 MB
+# for 5 seeds, in 15 MiB parts; `cat run.tgz.part-* | tar -xz -C experiments/runs` unpacks them).
+# A run that `train` stopped early (--time-limit) also packs its newest checkpoints (the whole
+# training state, replay included: 28 MB with the export for one seed at 128x128, measured on
+# the CPU after 32 iterations), so that it can
+# continue on another machine: unpack the parts into an ignored folder of the repo, carry it,
+# and point CARRY_IN at it (default .run_in); `train` unpacks it when experiments/runs/$RUN
+# does not exist and resumes.
 # The device tool runs one command for at most 10 minutes: if training does not fit with the
-# evaluation, run `train` in one call and `eval` in the next, with the returned run.tar parts
+# evaluation, run `train` in one call and `eval` in the next, with the returned run parts
 # unpacked into experiments/runs/ and carried. On a machine with the carried wheels in .whl/,
 # they are installed first (see ../shared/tools/gpu-wheels).
 set -euo pipefail
@@ -25,6 +31,7 @@ shift || true
 RUN=${RUN:-paper}                      # run folder name under experiments/runs/
 RES=${RES:-experiments/results/paper}  # results folder
 EVAL_ARGS=${EVAL_ARGS:-}               # e.g. "--episodes 2" for a CPU smoke test
+CARRY_IN=${CARRY_IN:-.run_in}          # carried run.tgz.part-* of a run stopped elsewhere
 mkdir -p "$RES"
 source "$(dirname "$0")/lib.sh"  # carried wheels, PY, stamp
 if [ -n "${OUT:-}" ]; then  # a device may be taken back mid-run: keep the run's log in $OUT
@@ -42,11 +49,32 @@ run_stage() {  # run_stage NAME CMD...  (exit status 130 = stopped by --time-lim
   local t0 rc=0; t0=$(date +%s)
   echo "== $name: $*"
   "$@" || rc=$?
+  last_rc=$rc
   stamp "$name" "$(( $(date +%s) - t0 ))"
   if [ "$rc" = 130 ]; then echo "== $name stopped early (resumable): $RUN is not finished"
   elif [ "$rc" != 0 ]; then exit "$rc"; fi
 }
+pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, newest checkpoints
+  local files=() f d step
+  for f in config.json metrics.jsonl summary.json export; do
+    [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
+  done
+  if [ "$1" = unfinished ]; then
+    for d in "experiments/runs/$RUN"/checkpoints/*/; do
+      step=$(find "$d" -mindepth 1 -maxdepth 1 -type d -regex '.*/[0-9]+' -printf '%f\n' \
+             | sort -n | tail -1)
+      [ -n "$step" ] && files+=("$RUN/checkpoints/$(basename "$d")/$step")
+    done
+  fi
+  # in parts of 15 MiB (the device tool returns files of at most 16 MiB)
+  tar -C experiments/runs -czf - "${files[@]}" | split -b 15m - "$OUT/run.tgz.part-"
+}
 if [ "$stage" = all ] || [ "$stage" = train ]; then
+  mkdir -p experiments/runs
+  if [ ! -e "experiments/runs/$RUN" ] && ls "$CARRY_IN"/run.tgz.part-* >/dev/null 2>&1; then
+    echo "== unpacking the carried run: $CARRY_IN/run.tgz.part-* -> experiments/runs/"
+    cat "$CARRY_IN"/run.tgz.part-* | tar -xz -C experiments/runs
+  fi
   if [ -f "experiments/runs/$RUN/config.json" ]; then  # a stopped run: continue it
     limit=()
     while [ $# -gt 0 ]; do
@@ -58,16 +86,12 @@ if [ "$stage" = all ] || [ "$stage" = train ]; then
     run_stage train $PY -m wce_mjx.train --preset paper --seeds 5 --run_name "$RUN" \
       --eval_every 5000 --eval_episodes 20 "$@"
   fi
+  train_rc=$last_rc
   run_stage export $PY -m wce_mjx.train --export "$RUN"
   cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
   [ -f "experiments/runs/$RUN/summary.json" ] && cp "experiments/runs/$RUN/summary.json" "$RES/"
   if [ -n "${OUT:-}" ]; then
-    files=()
-    for f in config.json metrics.jsonl summary.json export; do
-      [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
-    done
-    # in parts of 15 MiB (the device tool returns files of at most 16 MiB; 5 seeds ~45 MB)
-    tar -C experiments/runs -cf - "${files[@]}" | split -b 15m - "$OUT/run.tar.part-"
+    if [ "$train_rc" = 130 ]; then pack_run unfinished; else pack_run finished; fi
   fi
 fi
 if [ "$stage" = all ] || [ "$stage" = eval ]; then
