@@ -1,37 +1,47 @@
 #!/usr/bin/env bash
-# Why does the paper preset not learn? One device call (~9 min) that answers in order:
-#   1. the critic alone on 20,000 uniform random grasps (python -m wce_mjx.probe), with
-#      minibatches as drawn and with half successes: can it rank held-out grasps (ROC AUC)?
-#   2. the paper preset trained for TRAIN_MIN minutes (default 3.5; probability objective, the
-#      default), then exported and diagnosed (python -m wce_mjx.diagnose): does the actor leave
-#      the corners, does the critic find the block?
-#   3. if time is left, the probe on 100,000 grasps.
+# Why does the paper preset not learn? One device call (~8 min) that trains the paper's critic
+# alone on uniform random grasps of the training blocks (python -m wce_mjx.probe) and scores
+# it on held-out ones (ROC AUC, log loss), for more data than DDPG's 1,024-grasp replay ever
+# holds and with more successes per minibatch:
+#   20k / 100k grasps, minibatches as drawn (~1.3% successes) or half successes, L2 1e-4 or 0.
+# A critic that cannot rank held-out grasps even from 100k of them (~1,300 successes) points
+# at the network or its inputs; one that can, only with many grasps, points at the replay.
+# With TRAIN_MIN > 0 it then also trains the paper preset for that many minutes and diagnoses
+# it (python -m wce_mjx.diagnose); extra arguments go to that training.
 # Results go to $RES (default $OUT/learning-probe, or experiments/results/learning-probe),
 # each piece as it finishes, so a machine taken back mid-call still returns what was done.
-#   usage: bash experiments/learning_probe.sh [extra train flags]
+#   usage: [TRAIN_MIN=3.5] bash experiments/learning_probe.sh [extra train flags]
 set -euo pipefail
 source "$(dirname "$0")/lib.sh"  # carried wheels, PY
 RES=${RES:-${OUT:+$OUT/learning-probe}}
 RES=${RES:-experiments/results/learning-probe}
 RUN=${RUN:-learning-probe}
-TRAIN_MIN=${TRAIN_MIN:-3.5}
-PROBE_ARGS=${PROBE_ARGS:-}  # e.g. "--env.camera.image_size 16 --collect_batch 64" on a CPU
+TRAIN_MIN=${TRAIN_MIN:-0}
+PROBE_ARGS=${PROBE_ARGS:-}  # e.g. "--grasps 128 --env.camera.image_size 16" on a CPU (last wins)
 mkdir -p "$RES"
 t() { echo "== $(date +%T) $*"; }
-t probe 20k; $PY -m wce_mjx.probe --out "$RES/probe-20k" --grasps 20000 --steps 5000 $PROBE_ARGS
-t probe 20k half; $PY -m wce_mjx.probe --out "$RES/probe-20k-half" --grasps 20000 --steps 5000 \
-  --positive_share 0.5 $PROBE_ARGS
-t train; rm -rf "experiments/runs/$RUN"
-( while sleep 10; do cp "experiments/runs/$RUN/metrics.jsonl" "$RES/" 2>/dev/null || true; done ) &
-copier=$!
-rc=0
-$PY -m wce_mjx.train --preset paper --seeds 1 --run_name "$RUN" --train_sl false \
-  --eval_every 0 --time-limit "$TRAIN_MIN" "$@" || rc=$?
-kill $copier 2>/dev/null || true
-cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
-[ "$rc" = 0 ] || [ "$rc" = 130 ] || exit "$rc"  # 130: stopped by --time-limit, resumable
-t export; $PY -m wce_mjx.train --export "$RUN"
-t diagnose; $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES/diagnose"
-t probe 100k; $PY -m wce_mjx.probe --out "$RES/probe-100k" --grasps 100000 --steps 10000 \
-  --eval_every 1000 $PROBE_ARGS
+probe() {  # probe NAME FLAGS...
+  local name=$1; shift
+  t "probe $name"
+  # shellcheck disable=SC2086
+  $PY -m wce_mjx.probe --out "$RES/probe-$name" "$@" $PROBE_ARGS
+}
+probe 20k --grasps 20000 --steps 5000
+probe 20k-half --grasps 20000 --steps 5000 --positive_share 0.5
+probe 100k --grasps 100000 --steps 10000 --eval_every 1000
+probe 100k-half --grasps 100000 --steps 10000 --eval_every 1000 --positive_share 0.5
+probe 100k-half-l2-0 --grasps 100000 --steps 10000 --eval_every 1000 --positive_share 0.5 --l2 0
+if [ "$TRAIN_MIN" != 0 ]; then
+  t train; rm -rf "experiments/runs/$RUN"
+  ( while sleep 10; do cp "experiments/runs/$RUN/metrics.jsonl" "$RES/" 2>/dev/null || true; done ) &
+  copier=$!
+  rc=0
+  $PY -m wce_mjx.train --preset paper --seeds 1 --run_name "$RUN" --train_sl false \
+    --eval_every 0 --time-limit "$TRAIN_MIN" "$@" || rc=$?
+  kill $copier 2>/dev/null || true
+  cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
+  [ "$rc" = 0 ] || [ "$rc" = 130 ] || exit "$rc"  # 130: stopped by --time-limit, resumable
+  t export; $PY -m wce_mjx.train --export "$RUN"
+  t diagnose; $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES/diagnose"
+fi
 t done
