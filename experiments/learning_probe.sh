@@ -6,20 +6,26 @@
 #   20k / 100k grasps, minibatches as drawn (~1.3% successes) or half successes, L2 1e-4 or 0.
 # A critic that cannot rank held-out grasps even from 100k of them (~1,300 successes) points
 # at the network or its inputs; one that can, only with many grasps, points at the replay.
-# With TRAIN_MIN > 0 it then also trains the paper preset for that many minutes and diagnoses
-# it (python -m wce_mjx.diagnose); extra arguments go to that training.
-# Results go to $RES (default $OUT/learning-probe, or experiments/results/learning-probe),
-# each piece as it finishes, so a machine taken back mid-call still returns what was done.
+# With TRAIN_MIN > 0 it then also trains the paper preset for that many minutes (reproduce.sh
+# train, 1 seed, no SL) and diagnoses it (python -m wce_mjx.diagnose); extra arguments go to
+# that training.
+# Results go to $RES (default experiments/results/learning-probe); with $OUT set, the folder is
+# also archived as $OUT/learning-probe.tgz after each piece (the device tool returns at most 8
+# files, and the probes alone write 10), so a machine taken back mid-call still returns what
+# was done.
 #   usage: [TRAIN_MIN=3.5] bash experiments/learning_probe.sh [extra train flags]
 set -euo pipefail
 source "$(dirname "$0")/lib.sh"  # carried wheels, PY
-RES=${RES:-${OUT:+$OUT/learning-probe}}
 RES=${RES:-experiments/results/learning-probe}
 RUN=${RUN:-learning-probe}
 TRAIN_MIN=${TRAIN_MIN:-0}
 PROBE_ARGS=${PROBE_ARGS:-}  # e.g. "--grasps 128 --env.camera.image_size 16" on a CPU (last wins)
 mkdir -p "$RES"
-t() { echo "== $(date +%T) $*"; }
+t() {  # log a step; with $OUT set, first archive what is done so far
+  if [ -n "${OUT:-}" ]; then tar -czf "$OUT/learning-probe.tgz" -C "$(dirname "$RES")" \
+    "$(basename "$RES")"; fi
+  echo "== $(date +%T) $*"
+}
 probe() {  # probe NAME FLAGS...
   local name=$1; shift
   t "probe $name"
@@ -31,17 +37,10 @@ probe 20k-half --grasps 20000 --steps 5000 --positive_share 0.5
 probe 100k --grasps 100000 --steps 10000 --eval_every 1000
 probe 100k-half --grasps 100000 --steps 10000 --eval_every 1000 --positive_share 0.5
 probe 100k-half-l2-0 --grasps 100000 --steps 10000 --eval_every 1000 --positive_share 0.5 --l2 0
-if [ "$TRAIN_MIN" != 0 ]; then
+if [ "$TRAIN_MIN" != 0 ]; then  # reproduce.sh's train stage: log copies, export, run parts
   t train; rm -rf "experiments/runs/$RUN"
-  ( while sleep 10; do cp "experiments/runs/$RUN/metrics.jsonl" "$RES/" 2>/dev/null || true; done ) &
-  copier=$!
-  rc=0
-  $PY -m wce_mjx.train --preset paper --seeds 1 --run_name "$RUN" --train_sl false \
-    --eval_every 0 --time-limit "$TRAIN_MIN" "$@" || rc=$?
-  kill $copier 2>/dev/null || true
-  cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
-  [ "$rc" = 0 ] || [ "$rc" = 130 ] || exit "$rc"  # 130: stopped by --time-limit, resumable
-  t export; $PY -m wce_mjx.train --export "$RUN"
+  RUN=$RUN RES=$RES/train bash "$(dirname "$0")/reproduce.sh" train --seeds 1 --train_sl false \
+    --eval_every 0 --time-limit "$TRAIN_MIN" "$@"
   t diagnose; $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES/diagnose"
 fi
 t done
