@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Why does the paper preset not learn? One device call (~8 min) that trains the paper's critic
+# Why does the paper preset not learn? One device call (estimated ~8 min; not yet run) that trains the paper's critic
 # alone on uniform random grasps of the training blocks (python -m wce_mjx.probe) and scores
 # it on held-out ones (ROC AUC, log loss), for more data than DDPG's 1,024-grasp replay ever
 # holds and with more successes per minibatch:
