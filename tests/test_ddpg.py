@@ -195,6 +195,20 @@ def test_chunk_runs_and_counts_iterations():
     assert np.all(np.isfinite(np.asarray(m["critic_loss"])))
 
 
+def test_positive_share_feeds_the_critic_more_successes():
+    """positive_share 0.5: about half of each minibatch are stored successes (reward 1)."""
+    shares = {}
+    for share in (0.0, 0.5):
+        tr = _trainer(dataclasses.replace(SMALL, positive_share=share))
+        state = jax.jit(tr.init)(jax.random.PRNGKey(0))
+        stored = float(jnp.mean(state.replay.data.reward[:SMALL.prefill]))
+        assert 0 < stored < 0.5, stored  # the prefill holds a few successes
+        state, m = jax.jit(lambda s, tr=tr: tr.chunk(s, 8))(state)
+        assert np.all(np.isfinite(np.asarray(m["critic_loss"])))
+        shares[share] = float(np.mean(np.asarray(m["batch_reward"])))
+    assert shares[0.5] > 0.45 and shares[0.5] > shares[0.0] + 0.15, shares
+
+
 def test_seed_vmap_equals_separate_runs():
     tr = _trainer()
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (3, 4, 5)])
@@ -239,6 +253,9 @@ def test_bad_settings_rejected_before_compile():
         _trainer(dataclasses.replace(SMALL, actor_objective="q"))
     with pytest.raises(ConfigError, match="actor_preact_l2"):
         _trainer(dataclasses.replace(SMALL, actor_preact_l2=-1.0))
+    for share in (-0.1, 1.0):
+        with pytest.raises(ConfigError, match="positive_share"):
+            _trainer(dataclasses.replace(SMALL, positive_share=share))
 
 
 @pytest.mark.slow

@@ -65,3 +65,46 @@ def test_add_too_many_rejected():
     buf = rb.init(jax.tree_util.tree_map(lambda x: x[0], _tr(1)), capacity=4)
     with pytest.raises(ValueError, match="capacity"):
         rb.add(buf, _tr(5))
+
+
+def _sparse(reward: list[float], cap: int) -> rb.Replay:
+    n = len(reward)
+    tr = Transition(obs=jnp.arange(n, dtype=jnp.float32)[:, None], action=jnp.zeros((n, 3)),
+                    reward=jnp.asarray(reward, jnp.float32), discount=jnp.zeros(n))
+    return rb.add(rb.init(jax.tree_util.tree_map(lambda x: x[0], tr), capacity=cap), tr)
+
+
+def test_positive_share_draws_the_mixture_with_its_weights():
+    cap, alpha, beta, s = 16, 0.7, 0.4, 0.5
+    reward = [0, 1, 0, 0, 0, 0, 1, 0, 0, 0]  # 2 successes among 10 stored
+    buf = _sparse(reward, cap)
+    pri = jnp.linspace(0.1, 2.0, 10)
+    buf = rb.update_priorities(buf, jnp.arange(10), pri, 0.0)
+    p = np.asarray(pri) ** alpha
+    pos = np.asarray(reward) > 0
+    expected = (1 - s) * p / p.sum() + s * np.where(pos, p, 0) / p[pos].sum()
+    np.testing.assert_allclose(np.asarray(rb.sample_probabilities(buf, alpha, s))[:10],
+                               expected, rtol=1e-5)
+    n = 200_000
+    idx, _, w = rb.sample(buf, jax.random.PRNGKey(1), n, alpha, beta, positive_share=s)
+    counts = np.bincount(np.asarray(idx), minlength=cap)
+    assert counts[10:].sum() == 0
+    freq = counts[:10] / n
+    se = np.sqrt(expected * (1 - expected) / n)
+    assert np.all(np.abs(freq - expected) < 5 * se + 1e-9), (freq, expected)
+    assert abs(freq[pos].sum() - (s + (1 - s) * p[pos].sum() / p.sum())) < 0.01
+    wexp = (10 * expected) ** (-beta) / (10 * expected.min()) ** (-beta)
+    np.testing.assert_allclose(np.asarray(w), wexp[np.asarray(idx)], rtol=1e-5)
+
+
+def test_positive_share_without_successes_or_zero_is_plain_per():
+    buf = _sparse([0.0] * 6, 8)
+    buf = rb.update_priorities(buf, jnp.arange(6), jnp.linspace(0.2, 1.2, 6), 0.0)
+    key = jax.random.PRNGKey(2)
+    plain = rb.sample(buf, key, 64, 0.7, 0.5)
+    for s in (0.0, 0.5):  # no success stored: the mixture is P itself
+        got = rb.sample(buf, key, 64, 0.7, 0.5, positive_share=s)
+        for a, b in zip(jax.tree_util.tree_leaves(plain), jax.tree_util.tree_leaves(got)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="positive_share"):
+        rb.sample(buf, key, 4, 0.7, 0.5, positive_share=1.0)

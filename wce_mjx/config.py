@@ -160,6 +160,11 @@ class DDPGConfig:
     per_beta_start: float = 0.4
     per_beta_iters: int = 20_000  # beta rises linearly to 1.0 over these iterations
     per_eps: float = 1e-3  # priority = |TD error| + per_eps
+    # share of each minibatch drawn from the stored successes (reward > 0), by prioritized
+    # replay restricted to them; 0 = the paper. Not in the paper: a probe of the critic alone
+    # (experiments/learning_probe.sh, README "Results") ranked held-out grasps at chance from
+    # minibatches as drawn (~1.4% successes) and at AUC ~0.8 from half-success ones.
+    positive_share: float = 0.0
     eps_start: float = 1.0  # probability of exploring
     eps_end: float = 0.05
     eps_iters: int = 20_000
@@ -211,6 +216,8 @@ class DDPGConfig:
         _check(0 <= self.gamma <= 1, f"{prefix}.gamma", f"must be in [0, 1], got {self.gamma}")
         _check(self.tau <= 1, f"{prefix}.tau", f"must be in (0, 1], got {self.tau}")
         _check(self.per_alpha >= 0, f"{prefix}.per_alpha", f"must be >= 0, got {self.per_alpha}")
+        _check(0 <= self.positive_share < 1, f"{prefix}.positive_share",
+               f"must be in [0, 1), got {self.positive_share}")
         _check(0 <= self.per_beta_start <= 1, f"{prefix}.per_beta_start",
                f"must be in [0, 1], got {self.per_beta_start}")
         for name in ("eps_start", "eps_end"):

@@ -230,7 +230,8 @@ class Trainer:
                t: jax.Array) -> tuple[AgentState, Replay, dict[str, jax.Array]]:
         cfg = self.cfg
         beta = schedules(cfg, t)["beta"]
-        idx, batch, weights = replay_lib.sample(replay, key, cfg.batch_size, cfg.per_alpha, beta)
+        idx, batch, weights = replay_lib.sample(replay, key, cfg.batch_size, cfg.per_alpha,
+                                                beta, cfg.positive_share)
         y = self.td_target(agent, batch)
         (c_loss, (q, td)), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
             agent.critic, batch, y, weights)
@@ -251,7 +252,9 @@ class Trainer:
                            actor_opt=actor_opt, critic_opt=critic_opt)
         replay = replay_lib.update_priorities(replay, idx, td, cfg.per_eps)
         metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q),
-                   "td_abs": jnp.mean(jnp.abs(td)), "beta": beta}
+                   "td_abs": jnp.mean(jnp.abs(td)), "beta": beta,
+                   # mean reward of the minibatch: for grasping, its share of successes
+                   "batch_reward": jnp.mean(batch.reward)}
         if target is not None:
             metrics["distill_loss"] = self.distill_loss(self.nets.actor(actor, batch.obs),
                                                         target)

@@ -8,6 +8,11 @@ Schaul et al. (2016), proportional variant, with a FIFO ring of fixed capacity:
 - its importance weight is w_i = (n * P(i))^-beta, divided by the largest weight any stored
   transition could get, max_k w_k = (n * min_k P(k))^-beta, so weights lie in (0, 1];
 - after an update, p_i = |TD error_i| + eps.
+Optionally (`positive_share` s > 0; not in the paper, 0 = the paper) the draw is from the
+mixture (1 - s) P + s P_pos, P_pos being P restricted to the stored transitions with reward
+> 0 (the successes of a sparse-reward task) and renormalised, so that about a share s of each
+minibatch are successes; the importance weights are those of the mixture. With no success
+stored, the draw is P's.
 Everything here is jit-able and vmaps over a leading seed axis.
 """
 
@@ -82,17 +87,33 @@ def probabilities(replay: Replay, alpha: float | jax.Array) -> jax.Array:
     return jax.nn.softmax(_logits(replay, alpha))
 
 
-def sample(replay: Replay, key: chex.PRNGKey, batch_size: int, alpha: float | jax.Array,
-           beta: float | jax.Array) -> tuple[jax.Array, Transition, jax.Array]:
-    """Draw batch_size transitions (with replacement) -> (indices int32[B], batch, weights[B])."""
+def sample_probabilities(replay: Replay, alpha: float | jax.Array,
+                         positive_share: float = 0.0) -> jax.Array:
+    """The distribution `sample` draws from: P, or (1 - s) P + s P_pos; float32 [capacity]."""
     logits = _logits(replay, alpha)
     probs = jax.nn.softmax(logits)
+    if positive_share > 0:  # a static config value: no branch inside jit
+        positive = (replay.data.reward > 0) & (logits > -jnp.inf)
+        probs_pos = jax.nn.softmax(jnp.where(positive, logits, -jnp.inf))
+        mixed = (1.0 - positive_share) * probs + positive_share * probs_pos
+        probs = jnp.where(jnp.any(positive), mixed, probs)
+    return probs
+
+
+def sample(replay: Replay, key: chex.PRNGKey, batch_size: int, alpha: float | jax.Array,
+           beta: float | jax.Array,
+           positive_share: float = 0.0) -> tuple[jax.Array, Transition, jax.Array]:
+    """Draw batch_size transitions (with replacement) -> (indices int32[B], batch, weights[B])."""
+    if not 0 <= positive_share < 1:
+        raise ValueError(f"positive_share must be in [0, 1), got {positive_share}")
+    filled = jnp.arange(replay.capacity) < replay.size
+    probs = sample_probabilities(replay, alpha, positive_share)
     # Inverse-CDF draw: O(capacity + B log capacity), unlike Gumbel-max's O(B * capacity).
     cdf = jnp.cumsum(probs)
     u = jax.random.uniform(key, (batch_size,), maxval=cdf[-1])
     idx = jnp.minimum(jnp.searchsorted(cdf, u, side="right"), replay.size - 1)
     n = replay.size.astype(jnp.float32)
-    p_min = jnp.min(jnp.where(logits > -jnp.inf, probs, jnp.inf))
+    p_min = jnp.min(jnp.where(filled, probs, jnp.inf))
     weights = (n * probs[idx]) ** (-beta) / (n * p_min) ** (-beta)
     batch = jax.tree_util.tree_map(lambda x: x[idx], replay.data)
     return idx.astype(jnp.int32), batch, weights.astype(jnp.float32)
