@@ -11,10 +11,13 @@
 #                           grasps succeed more often? -> experiments/results/cpu-workspace/
 #   AB=l2:                  --ddpg.l2 1e-4 (default) vs 1e-3, as AB=preact's B: does a stronger
 #                           L2 stop the critic memorising its 1,024 grasps? -> results/cpu-l2/
+#   AB=share:               --ddpg.positive_share 0.5 with the paper's 1,024-grasp replay vs a
+#                           4,096 one (holds every grasp of the run), both as AB=l2's A
+#                           (its preact0.01 arm is the share-0 baseline) -> results/cpu-share/
 # Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md}: greedy-phase success
 # of the collected grasps (after the schedules end) with an exact two-sided Fisher test, and
 # the actors' saturation.
-#   usage: [AB=objective|preact|workspace|l2] bash experiments/cpu_ab.sh [--skip-train]
+#   usage: [AB=objective|preact|workspace|l2|share] bash experiments/cpu_ab.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 AB=${AB:-objective}
@@ -31,7 +34,10 @@ case "$AB" in
   l2) RES=experiments/results/cpu-l2; names=(preact0.01 l2-1e-3)
     common=(--env.camera.fovy_deg 24)  # preact0.01 = AB=preact's B
     flags=("--ddpg.actor_preact_l2 0.01 --ddpg.l2 1e-4" "--ddpg.actor_preact_l2 0.01 --ddpg.l2 1e-3") ;;
-  *) echo "AB must be objective, preact, workspace or l2, got $AB" >&2; exit 2 ;;
+  share) RES=experiments/results/cpu-share; names=(share0.5 share0.5-buf4096)
+    common=(--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01)
+    flags=("--ddpg.positive_share 0.5" "--ddpg.positive_share 0.5 --ddpg.buffer_size 4096") ;;
+  *) echo "AB must be objective, preact, workspace, l2 or share, got $AB" >&2; exit 2 ;;
 esac
 mkdir -p "$RES"
 for i in 0 1; do
