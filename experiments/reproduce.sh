@@ -32,6 +32,7 @@ RUN=${RUN:-paper}                      # run folder name under experiments/runs/
 RES=${RES:-experiments/results/paper}  # results folder
 EVAL_ARGS=${EVAL_ARGS:-}               # e.g. "--episodes 2" for a CPU smoke test
 CARRY_IN=${CARRY_IN:-.run_in}          # carried run.tgz.part-* of a run stopped elsewhere
+PACK_LIMIT_MB=${PACK_LIMIT_MB:-60}     # an unfinished run packs its checkpoints only below this
 mkdir -p "$RES"
 source "$(dirname "$0")/lib.sh"  # carried wheels, PY, stamp
 if [ -n "${OUT:-}" ]; then  # a device may be taken back mid-run: keep the run's log in $OUT
@@ -59,6 +60,7 @@ pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, ne
   for f in config.json metrics.jsonl summary.json export; do
     [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
   done
+  local base=("${files[@]}")
   if [ "$1" = unfinished ]; then
     for d in "experiments/runs/$RUN"/checkpoints/*/; do
       step=$(find "$d" -mindepth 1 -maxdepth 1 -type d -regex '.*/[0-9]+' -printf '%f\n' \
@@ -66,8 +68,15 @@ pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, ne
       [ -n "$step" ] && files+=("$RUN/checkpoints/$(basename "$d")/$step")
     done
   fi
+  tar -C experiments/runs -czf "$OUT/run.tgz" "${files[@]}"
+  if [ "$(stat -c %s "$OUT/run.tgz")" -gt $((PACK_LIMIT_MB * 1024 * 1024)) ] && [ "$1" = unfinished ]; then
+    # a call carries at most 64 MiB, so these checkpoints (a large replay?) could not come back in
+    echo "== checkpoints too large to carry ($(du -h "$OUT/run.tgz" | cut -f1) packed): left out;" \
+         "resume on this machine while it is warm"
+    tar -C experiments/runs -czf "$OUT/run.tgz" "${base[@]}"
+  fi
   # in parts of 15 MiB (the device tool returns files of at most 16 MiB)
-  tar -C experiments/runs -czf - "${files[@]}" | split -b 15m - "$OUT/run.tgz.part-"
+  split -b 15m "$OUT/run.tgz" "$OUT/run.tgz.part-" && rm "$OUT/run.tgz"
 }
 if [ "$stage" = all ] || [ "$stage" = train ]; then
   mkdir -p experiments/runs
