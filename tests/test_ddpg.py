@@ -209,8 +209,9 @@ def test_positive_share_feeds_the_critic_more_successes():
     assert shares[0.5] > 0.45 and shares[0.5] > shares[0.0] + 0.15, shares
 
 
-def test_seed_vmap_equals_separate_runs():
-    tr = _trainer()
+@pytest.mark.parametrize("share", [0.0, 0.5])
+def test_seed_vmap_equals_separate_runs(share):
+    tr = _trainer(dataclasses.replace(SMALL, positive_share=share))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (3, 4, 5)])
     run = jax.jit(jax.vmap(lambda k: tr.chunk(tr.init(k), 3)[0]))
     many = run(keys)
