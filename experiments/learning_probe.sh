@@ -54,6 +54,7 @@ if [ "$TRAIN_MIN" != 0 ]; then  # reproduce.sh's train stage: log copies, export
   t train; rm -rf "experiments/runs/$RUN"
   RUN=$RUN RES=$RES/train bash "$(dirname "$0")/reproduce.sh" train --seeds 1 --train_sl false \
     --eval_every 0 --time-limit "$TRAIN_MIN" "$@"
-  t diagnose; $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES/diagnose"
+  t diagnose  # with the critic scored as the probes score theirs (held-out ROC AUC)
+  $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES/diagnose" --critic-auc "${CRITIC_AUC:-4000}"
 fi
 t done

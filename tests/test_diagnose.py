@@ -13,7 +13,7 @@ from wce_mjx.config import EvalConfig
 def test_report_of_a_run(finished_run, tmp_path):
     out = tmp_path / "diag"
     assert diagnose.main(["--run", str(finished_run), "--out", str(out), "--episodes", "1",
-                          "--samples", "8", "--random-grasps", "2"]) == 0
+                          "--samples", "8", "--random-grasps", "2", "--critic-auc", "16"]) == 0
     rep = json.loads((out / "diagnose.json").read_text())
     (seed,) = rep["seeds"]
     assert 0.0 <= seed["actor_saturated"] <= 1.0
@@ -22,7 +22,13 @@ def test_report_of_a_run(finished_run, tmp_path):
     assert rep["meta"]["states"] == len(blocks.TRAIN_IDS)
     assert set(rep["random_grasps"]) == {str(b.id) for b in blocks.catalog()}
     assert all(v in (0.0, 0.5, 1.0) for v in rep["random_grasps"].values())  # 2 grasps each
-    assert "| 0 |" in (out / "diagnose.md").read_text()
+    (cr,) = rep["critic_ranking"]
+    assert 0.0 <= cr["q_mean"] <= 1.0 and 0 <= cr["successes"] <= 16
+    assert cr["log_loss"] > 0 and cr["base_rate_log_loss"] >= 0
+    # the AUC is undefined (nan) if the 16 grasps hold no success or only successes
+    assert (0.0 <= cr["auc"] <= 1.0) or (cr["successes"] in (0, 16) and cr["auc"] != cr["auc"])
+    text = (out / "diagnose.md").read_text()
+    assert "| 0 |" in text and "ROC AUC" in text
 
 
 def test_saturated_actor_and_distances(finished_run):
@@ -43,7 +49,8 @@ def test_saturated_actor_and_distances(finished_run):
 
 
 @pytest.mark.parametrize("argv,needle", [(["--samples", "0"], "--samples"),
-                                         (["--random-grasps", "-1"], "--random-grasps")])
+                                         (["--random-grasps", "-1"], "--random-grasps"),
+                                         (["--critic-auc", "-1"], "--critic-auc")])
 def test_bad_input(argv, needle, capsys):
     with pytest.raises(SystemExit):
         diagnose.main(argv)

@@ -24,6 +24,18 @@ def test_roc_auc_matches_pairwise_count_with_ties():
     assert np.isnan(probe.roc_auc(score, np.zeros(200)))
 
 
+def test_critic_scores_log_losses():
+    y = np.array([0.0, 0.0, 1.0, 0.0])
+    q = np.array([0.1, 0.2, 0.9, 0.4])
+    r = probe.critic_scores(q, y, base_rate=0.25)
+    assert r["auc"] == 1.0 and r["q_mean"] == pytest.approx(0.4)
+    assert r["log_loss"] == pytest.approx(-np.mean(np.log([0.9, 0.8, 0.9, 0.6])))
+    assert r["base_rate_log_loss"] == pytest.approx(-np.mean(np.log([0.75, 0.75, 0.25, 0.75])))
+    # predicting the base rate itself scores the base rate's loss
+    flat = probe.critic_scores(np.full(4, 0.25), y, base_rate=0.25)
+    assert flat["log_loss"] == pytest.approx(flat["base_rate_log_loss"]) and flat["auc"] == 0.5
+
+
 def test_probe_end_to_end_small(tmp_path):
     out = tmp_path / "p"
     assert probe.main(["--grasps", "64", "--heldout", "32", "--steps", "4", "--eval_every",

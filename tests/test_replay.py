@@ -104,7 +104,8 @@ def test_positive_share_without_successes_or_zero_is_plain_per():
     plain = rb.sample(buf, key, 64, 0.7, 0.5)
     for s in (0.0, 0.5):  # no success stored: the mixture is P itself
         got = rb.sample(buf, key, 64, 0.7, 0.5, positive_share=s)
-        for a, b in zip(jax.tree_util.tree_leaves(plain), jax.tree_util.tree_leaves(got)):
+        for a, b in zip(jax.tree_util.tree_leaves(plain), jax.tree_util.tree_leaves(got),
+                        strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(ValueError, match="positive_share"):
         rb.sample(buf, key, 4, 0.7, 0.5, positive_share=1.0)

@@ -10,7 +10,10 @@ new information about the test blocks is used to choose anything):
   COM of the best of the uniform actions, against that of a uniform action (a critic that
   learned nothing gives the same distance);
 - chance: with `--random-grasps N`, the success of N uniform random grasps per block, i.e.
-  the positive rate the replay starts from.
+  the positive rate the replay starts from;
+- ranking: with `--critic-auc N`, each seed's critic scored on N uniform random grasps at new
+  placements of the training blocks (ROC AUC, log loss against the base rate's), the measure
+  `wce_mjx.probe` uses, so that DDPG's critic and the probe's can be compared.
 Writes diagnose.json and diagnose.md into --out (default experiments/results/<run>/).
 """
 
@@ -70,6 +73,25 @@ def random_grasp_success(env: Any, n: int, key: jax.Array) -> dict[int, float]:
     return out
 
 
+def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
+                   batch: int = 2048) -> list[dict[str, float]]:
+    """Each seed's critic (params with a leading seed axis) on n uniform random grasps of the
+    training blocks at placements drawn from `key`: probe.critic_scores (ROC AUC, ...), plus the
+    grasps' successes. The base rate is those grasps' own success rate."""
+    from wce_mjx import probe
+    from wce_mjx.tasks import GraspTask
+
+    data = probe.collect(GraspTask(env), key, n, min(batch, n))
+    q_of = jax.jit(lambda p, obs, a: probe.critic_q(nets, p, obs, a))
+    base = float(data["reward"].mean())
+    out = []
+    for s in range(jax.tree_util.tree_leaves(critics)[0].shape[0]):
+        critic = jax.tree_util.tree_map(lambda x, s=s: x[s], critics)
+        out.append({**probe.critic_scores(probe.predict(q_of, critic, data), data["reward"],
+                                          base), "successes": int(data["reward"].sum())})
+    return out
+
+
 def markdown(report: dict[str, Any]) -> str:
     m = report["meta"]
     lines = [f"# Diagnosis of {m['run']}", "",
@@ -86,6 +108,14 @@ def markdown(report: dict[str, Any]) -> str:
                      f"{r['q_uniform_max']:.3g} | {r['actor_dist_to_com_m']:.3f} / "
                      f"{r['best_uniform_dist_to_com_m']:.3f} / "
                      f"{r['uniform_dist_to_com_m']:.3f} |")
+    if report.get("critic_ranking"):
+        cr = report["critic_ranking"]
+        lines += ["", f"Critic ranking of {m['critic_auc_grasps']} uniform random grasps at new "
+                  f"placements of the training blocks ({cr[0]['successes']} successes):", "",
+                  "| seed | ROC AUC | log loss (base rate) | mean Q |", "|---|---|---|---|"]
+        for s, r in enumerate(cr):
+            lines.append(f"| {s} | {r['auc']:.3f} | {r['log_loss']:.4f} "
+                         f"({r['base_rate_log_loss']:.4f}) | {r['q_mean']:.4f} |")
     if report.get("random_grasps"):
         rg = report["random_grasps"]
         lines += ["", f"Uniform random grasps, {m['random_grasps']} per block:", "",
@@ -112,13 +142,20 @@ def main(argv: list[str] | None = None) -> int:
                         help="uniform actions per state for the critic (default 256)")
     parser.add_argument("--random-grasps", type=int, default=0, metavar="N",
                         help="also grasp N uniform random actions per block (0 = skip)")
+    parser.add_argument("--critic-auc", type=int, default=0, metavar="N",
+                        help="also score each critic on N uniform random grasps of the "
+                             "training blocks (ROC AUC, log loss; 0 = skip)")
+    parser.add_argument("--collect-batch", type=int, default=2048,
+                        help="worlds per grasp call of --critic-auc (default 2048; on a CPU "
+                             "use <= 250)")
     parser.add_argument("--seed", type=int, default=0, help="key of the uniform samples")
     args = parser.parse_args(argv)
-    for name in ("episodes", "samples"):
+    for name in ("episodes", "samples", "collect_batch"):
         if getattr(args, name) < 1:
-            parser.error(f"--{name}: must be >= 1, got {getattr(args, name)}")
-    if args.random_grasps < 0:
-        parser.error(f"--random-grasps: must be >= 0, got {args.random_grasps}")
+            parser.error(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(args, name)}")
+    for name in ("random_grasps", "critic_auc"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')}: must be >= 0, got {getattr(args, name)}")
     try:
         env, nets, params, run_dir = evaluate.load(args.run)
     except (ConfigError, ValueError) as e:
@@ -147,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.random_grasps:
         rg = random_grasp_success(env, args.random_grasps, jax.random.fold_in(key, 1))
         report["random_grasps"] = {str(k): v for k, v in rg.items()}
+    if args.critic_auc:
+        report["critic_ranking"] = critic_ranking(env, nets, params["critic"], args.critic_auc,
+                                                  jax.random.fold_in(key, 2), args.collect_batch)
+        report["meta"]["critic_auc_grasps"] = args.critic_auc
     report["meta"]["wall_s"] = time.time() - t0
     out = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
     out.mkdir(parents=True, exist_ok=True)

@@ -95,6 +95,29 @@ def collect(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarr
     return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
 
 
+def critic_q(nets: Any, critic: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """The critic's success probability of grasps: obs [n, S, S, 4], action [n, 3] -> [n]."""
+    return nets.output(nets.q_logit_from_features(critic, nets.features(critic, obs), action))
+
+
+def predict(q_of: Any, critic: Any, d: dict[str, np.ndarray], chunk: int = 1024) -> np.ndarray:
+    """q_of(critic, obs, action) over grasps d (from `collect`) in chunks -> float [n] (host)."""
+    return np.concatenate([np.asarray(q_of(critic, d["obs"][i:i + chunk],
+                                           d["action"][i:i + chunk]))
+                           for i in range(0, len(d["reward"]), chunk)])
+
+
+def critic_scores(q: np.ndarray, y: np.ndarray, base_rate: float) -> dict[str, float]:
+    """How well predictions q [n] in [0, 1] fit successes y [n]: ROC AUC, log loss, the log
+    loss of always predicting base_rate (e.g. the training data's success rate), mean q."""
+    qc = np.clip(q, 1e-7, 1 - 1e-7)
+    base = np.clip(base_rate, 1e-7, 1 - 1e-7)
+    ll = float(-np.mean(y * np.log(qc) + (1 - y) * np.log(1 - qc)))
+    ll0 = float(-np.mean(y * np.log(base) + (1 - y) * np.log(1 - base)))
+    return {"auc": roc_auc(q, y), "log_loss": ll, "base_rate_log_loss": ll0,
+            "q_mean": float(np.mean(q))}
+
+
 def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
     """Collect, train the critic, score it; the probe.json content."""
     from tqdm import tqdm
@@ -134,20 +157,11 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
         upd, opt = tx.update(g, opt, p)
         return optax.apply_updates(p, upd), opt, loss
 
-    @jax.jit
-    def q_of(p, obs, a):
-        return nets.output(nets.q_logit_from_features(p, nets.features(p, obs), a))
+    q_of = jax.jit(lambda p, obs, a: critic_q(nets, p, obs, a))
+    base = float(train["reward"].mean())
 
     def score(p, d):
-        q = np.concatenate([np.asarray(q_of(p, d["obs"][i:i + 1024], d["action"][i:i + 1024]))
-                            for i in range(0, len(d["reward"]), 1024)])
-        y = d["reward"]
-        qc = np.clip(q, 1e-7, 1 - 1e-7)
-        base = np.clip(train["reward"].mean(), 1e-7, 1 - 1e-7)
-        ll = float(-np.mean(y * np.log(qc) + (1 - y) * np.log(1 - qc)))
-        ll0 = float(-np.mean(y * np.log(base) + (1 - y) * np.log(1 - base)))
-        return {"auc": roc_auc(q, y), "log_loss": ll, "base_rate_log_loss": ll0,
-                "q_mean": float(q.mean())}
+        return critic_scores(predict(q_of, p, d), d["reward"], base)
 
     opt = tx.init(critic)
     curve = []
