@@ -68,11 +68,19 @@ pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, ne
       [ -n "$step" ] && files+=("$RUN/checkpoints/$(basename "$d")/$step")
     done
   fi
-  tar -C experiments/runs -czf "$OUT/run.tgz" "${files[@]}"
-  if [ "$(stat -c %s "$OUT/run.tgz")" -gt $((PACK_LIMIT_MB * 1024 * 1024)) ] && [ "$1" = unfinished ]; then
-    # a call carries at most 64 MiB, so these checkpoints (a large replay?) could not come back in
-    echo "== checkpoints too large to carry ($(du -h "$OUT/run.tgz" | cut -f1) packed): left out;" \
-         "resume on this machine while it is warm"
+  # a call carries at most 64 MiB, so larger checkpoints (a large replay, many seeds) could not
+  # come back in: leave them out. Images compress ~2.4x (one seed, 1,024 grasps: 67 -> 28 MB),
+  # so beyond 4x the limit unpacked, skip the compression too.
+  local raw; raw=$(cd experiments/runs && du -smc "${files[@]}" | tail -1 | cut -f1)
+  local big=0
+  if [ "$1" = unfinished ] && [ "$raw" -gt $((4 * PACK_LIMIT_MB)) ]; then big=1; else
+    tar -C experiments/runs -czf "$OUT/run.tgz" "${files[@]}"
+    if [ "$1" = unfinished ] && \
+       [ "$(stat -c %s "$OUT/run.tgz")" -gt $((PACK_LIMIT_MB * 1024 * 1024)) ]; then big=1; fi
+  fi
+  if [ "$big" = 1 ]; then
+    echo "== checkpoints too large to carry (${raw} MB unpacked): left out; resume on this" \
+         "machine while it is warm"
     tar -C experiments/runs -czf "$OUT/run.tgz" "${base[@]}"
   fi
   # in parts of 15 MiB (the device tool returns files of at most 16 MiB)
