@@ -15,8 +15,10 @@
 # train, 1 seed, no SL) and diagnoses it (python -m wce_mjx.diagnose); extra arguments go to
 # that training (e.g. --ddpg.positive_share 0.5).
 # Results go to $RES (default experiments/results/learning-probe); with $OUT set, the folder is
-# also archived as $OUT/learning-probe.tgz after each piece (the device tool returns at most 8
-# files), so a machine taken back mid-call still returns what was done.
+# also archived as $OUT/<basename of RES>.tgz after each piece (the device tool returns at most
+# 8 files), so a machine taken back mid-call still returns what was done. Two variants in one
+# call: give each its own RES and RUN (their $OUT/run.tgz.part-* overwrite each other; the
+# .tgz archives hold what matters).
 #   usage: [PROBES="1k-half 4k-half" or ""] [TRAIN_MIN=5] bash experiments/learning_probe.sh [train flags]
 set -euo pipefail
 source "$(dirname "$0")/lib.sh"  # carried wheels, PY
@@ -26,7 +28,7 @@ TRAIN_MIN=${TRAIN_MIN:-0}
 PROBE_ARGS=${PROBE_ARGS:-}  # e.g. "--grasps 128 --env.camera.image_size 16" on a CPU (last wins)
 mkdir -p "$RES"
 t() {  # log a step; with $OUT set, first archive what is done so far
-  if [ -n "${OUT:-}" ]; then tar -czf "$OUT/learning-probe.tgz" -C "$(dirname "$RES")" \
+  if [ -n "${OUT:-}" ]; then tar -czf "$OUT/$(basename "$RES").tgz" -C "$(dirname "$RES")" \
     "$(basename "$RES")"; fi
   echo "== $(date +%T) $*"
 }
