@@ -57,7 +57,7 @@ run_stage() {  # run_stage NAME CMD...  (exit status 130 = stopped by --time-lim
 }
 pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, newest checkpoints
   local files=() f d step
-  for f in config.json metrics.jsonl summary.json export; do
+  for f in config.json metrics.jsonl summary.json segments.jsonl export; do
     [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
   done
   local base=("${files[@]}")
@@ -106,7 +106,9 @@ if [ "$stage" = all ] || [ "$stage" = train ]; then
   train_rc=$last_rc
   run_stage export $PY -m wce_mjx.train --export "$RUN"
   cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
-  [ -f "experiments/runs/$RUN/summary.json" ] && cp "experiments/runs/$RUN/summary.json" "$RES/"
+  for f in summary.json segments.jsonl; do
+    [ -f "experiments/runs/$RUN/$f" ] && cp "experiments/runs/$RUN/$f" "$RES/"
+  done
   if [ -n "${OUT:-}" ]; then
     if [ "$train_rc" = 130 ]; then pack_run unfinished; else pack_run finished; fi
   fi

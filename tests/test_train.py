@@ -81,6 +81,18 @@ def test_time_limit_stops_with_a_checkpoint_then_resume_finishes(finished_run, t
     assert "sl" not in part and part["trained"] == {"ddpg": [16, 64]}
     summary = train.train(tiny_cfg(), run_dir)
     assert not summary.get("stopped")
+    # the wall-clock of both segments is kept: segments.jsonl chains 0 -> 16 -> 64 for DDPG
+    seg = [json.loads(x) for x in (run_dir / "segments.jsonl").read_text().splitlines()]
+    ddpg = [r for r in seg if r["phase"] == "ddpg"]
+    assert [(r["start_iteration"], r["iteration"]) for r in ddpg] == [(0, 16), (16, 64)]
+    assert ddpg[0]["init_s"] > 0 and ddpg[1]["init_s"] == 0.0
+    total = summary["phases"]["ddpg"]["total_wall_s"]
+    assert total == pytest.approx(sum(r["init_s"] + r["wall_s"] for r in ddpg))
+    assert total > summary["phases"]["ddpg"]["wall_s"]
+    # resuming a finished run adds no segment and keeps the totals
+    again = train.train(tiny_cfg(), run_dir)
+    assert (run_dir / "segments.jsonl").read_text().count("\n") == len(seg)
+    assert again["phases"]["ddpg"]["total_wall_s"] == pytest.approx(total)
     a = train.load_params(run_dir)
     b = train.load_params(finished_run)
     assert a["trained"] == {"ddpg": [64, 64], "sl": [32, 32]}

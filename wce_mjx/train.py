@@ -8,6 +8,8 @@ A run folder `experiments/runs/<name>/` holds:
   checkpoints/ddpg/  Orbax checkpoints of the whole DDPG state (every checkpoint_every, at the
   checkpoints/sl/    end, on Ctrl-C); written atomically, so `kill -9` never leaves a bad one
   summary.json       written at the end: iterations, wall-clock per phase, final metrics
+  segments.jsonl     one line per (re)started phase: iterations from -> to, init_s, wall_s;
+                     summary's total_wall_s per phase sums them
 
 The host loop only draws the progress bar, logs and saves: each chunk of `chunk` iterations is
 one compiled call (`jit(vmap(lax.scan(...)))` over seeds). A resumed run continues from the
@@ -263,6 +265,7 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         keys = sharding.shard_batch(keys, mesh)
         abstract = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(
             a.shape, a.dtype, sharding=sharding.batch_sharding(mesh)), abstract)
+    init_s = 0.0  # a resumed phase initialises nothing
     if checkpoints.latest_step(ckpt_dir) is not None:
         it, state = checkpoints.restore(ckpt_dir, abstract)
         logger.truncate(phase.name, it)
@@ -274,8 +277,10 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         t0 = time.time()
         state = phase.init(keys)
         jax.block_until_ready(state)
-        print(f"[{phase.name}] initialised {cfg.seeds} seed(s) in {time.time() - t0:.1f} s")
-    summary: dict[str, Any] = {"start_iteration": it}
+        init_s = time.time() - t0
+        print(f"[{phase.name}] initialised {cfg.seeds} seed(s) in {init_s:.1f} s")
+    summary: dict[str, Any] = {"start_iteration": it,
+                               "init_s": init_s}
     t_start, chunks, last = time.time(), 0, {}
     bar = tqdm(total=phase.iterations, initial=it, desc=phase.name, unit="it", dynamic_ncols=True,
                disable=None)
@@ -314,6 +319,22 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
     return state, summary
 
 
+def record_segment(run_dir: Path, phase: str, s: dict[str, Any]) -> float:
+    """Append one run_phase segment (iterations start -> end, init_s, wall_s) to
+    segments.jsonl and return the phase's total seconds over all its segments so far: a run
+    stopped and resumed (even on another machine) still reports its whole wall-clock. A
+    segment that did nothing (the phase was already done) is not written."""
+    path = run_dir / "segments.jsonl"
+    if s["iteration"] > s["start_iteration"] or s["init_s"] > 0:
+        with path.open("a") as f:
+            f.write(json.dumps({"phase": phase, "start_iteration": s["start_iteration"],
+                                "iteration": s["iteration"], "init_s": s["init_s"],
+                                "wall_s": s["wall_s"],
+                                "date": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
+    rows = [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
+    return float(sum(r["init_s"] + r["wall_s"] for r in rows if r["phase"] == phase))
+
+
 def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
           devices: int | None = None, time_limit_s: float | None = None) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
@@ -340,6 +361,7 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
             for phase in phases:
                 _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks, mesh,
                                  deadline)
+                s["total_wall_s"] = record_segment(run_dir, phase.name, s)
                 summary["phases"][phase.name] = s
                 if interrupt.requested or s["iteration"] < phase.iterations:
                     summary["stopped"] = True
