@@ -83,7 +83,7 @@ def test_positive_share_draws_the_mixture_with_its_weights():
     p = np.asarray(pri) ** alpha
     pos = np.asarray(reward) > 0
     expected = (1 - s) * p / p.sum() + s * np.where(pos, p, 0) / p[pos].sum()
-    np.testing.assert_allclose(np.asarray(rb.sample_probabilities(buf, alpha, s))[:10],
+    np.testing.assert_allclose(np.asarray(rb.probabilities(buf, alpha, s))[:10],
                                expected, rtol=1e-5)
     n = 200_000
     idx, _, w = rb.sample(buf, jax.random.PRNGKey(1), n, alpha, beta, positive_share=s)

@@ -82,14 +82,11 @@ def _logits(replay: Replay, alpha: float | jax.Array) -> jax.Array:
     return jnp.where(filled, alpha * jnp.log(jnp.maximum(replay.priority, 1e-30)), -jnp.inf)
 
 
-def probabilities(replay: Replay, alpha: float | jax.Array) -> jax.Array:
-    """P(i) = p_i^alpha / sum_k p_k^alpha over filled slots; float32 [capacity]."""
-    return jax.nn.softmax(_logits(replay, alpha))
-
-
-def sample_probabilities(replay: Replay, alpha: float | jax.Array,
-                         positive_share: float = 0.0) -> jax.Array:
-    """The distribution `sample` draws from: P, or (1 - s) P + s P_pos; float32 [capacity]."""
+def probabilities(replay: Replay, alpha: float | jax.Array,
+                  positive_share: float = 0.0) -> jax.Array:
+    """The distribution `sample` draws from, float32 [capacity] (0 for empty slots):
+    P(i) = p_i^alpha / sum_k p_k^alpha over filled slots, or with positive_share s > 0 the
+    mixture (1 - s) P + s P_pos (module docstring)."""
     logits = _logits(replay, alpha)
     probs = jax.nn.softmax(logits)
     if positive_share > 0:  # a static config value: no branch inside jit
@@ -107,7 +104,7 @@ def sample(replay: Replay, key: chex.PRNGKey, batch_size: int, alpha: float | ja
     if not 0 <= positive_share < 1:
         raise ValueError(f"positive_share must be in [0, 1), got {positive_share}")
     filled = jnp.arange(replay.capacity) < replay.size
-    probs = sample_probabilities(replay, alpha, positive_share)
+    probs = probabilities(replay, alpha, positive_share)
     # Inverse-CDF draw: O(capacity + B log capacity), unlike Gumbel-max's O(B * capacity).
     cdf = jnp.cumsum(probs)
     u = jax.random.uniform(key, (batch_size,), maxval=cdf[-1])
