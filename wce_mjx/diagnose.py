@@ -86,9 +86,9 @@ def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
     base = float(data["reward"].mean())
     out = []
     for s in range(jax.tree_util.tree_leaves(critics)[0].shape[0]):
-        critic = jax.tree_util.tree_map(lambda x, s=s: x[s], critics)
-        out.append({**probe.critic_scores(probe.predict(q_of, critic, data), data["reward"],
-                                          base), "successes": int(data["reward"].sum())})
+        q = probe.predict(q_of, evaluate.seed_params(critics, s), data)
+        out.append({**probe.critic_scores(q, data["reward"], base),
+                    "successes": int(data["reward"].sum())})
     return out
 
 
@@ -172,8 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         nets, actor, critic, episodes.obs, com, env.config.workspace_half, key, args.samples))
     seeds = []
     for s in range(jax.tree_util.tree_leaves(params["actor"])[0].shape[0]):
-        pick = lambda tree, s=s: jax.tree_util.tree_map(lambda x: x[s], tree)  # noqa: E731
-        seeds.append(jax.device_get(report_fn(pick(params["actor"]), pick(params["critic"]))))
+        seeds.append(jax.device_get(report_fn(evaluate.seed_params(params["actor"], s),
+                                              evaluate.seed_params(params["critic"], s))))
     seeds = [{k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in r.items()}
              for r in seeds]
     report: dict[str, Any] = {

@@ -99,6 +99,11 @@ def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] = tuple(
     return Episodes(block_ids=ids, states=states, obs=obs)
 
 
+def seed_params(tree: Any, s: int) -> Any:
+    """Seed s of a parameter pytree whose leaves have a leading seed axis."""
+    return jax.tree_util.tree_map(lambda x: x[s], tree)
+
+
 def _chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
     """fn over the leading axis of args in chunks of `chunk` items.
 
@@ -156,7 +161,7 @@ class Evaluator:
         key = jax.random.PRNGKey(cfg.search_seed)
         out = []
         for s in range(actor.shape[0]):
-            critic = jax.tree_util.tree_map(lambda x, s=s: x[s], self.params["critic"])
+            critic = seed_params(self.params["critic"], s)
             a = _chunked(lambda o, m, critic=critic: search.search_critic(
                 self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
                 actor[s], mesh=self.mesh)
