@@ -93,8 +93,28 @@ def test_positive_share_draws_the_mixture_with_its_weights():
     se = np.sqrt(expected * (1 - expected) / n)
     assert np.all(np.abs(freq - expected) < 5 * se + 1e-9), (freq, expected)
     assert abs(freq[pos].sum() - (s + (1 - s) * p[pos].sum() / p.sum())) < 0.01
-    wexp = (10 * expected) ** (-beta) / (10 * expected.min()) ** (-beta)
+    # weights correct towards the class-balanced T = (1 - s) / n + s [success] / n_pos
+    target = (1 - s) / 10 + s * pos / pos.sum()
+    np.testing.assert_allclose(np.asarray(rb.target_probabilities(buf, s))[:10], target,
+                               rtol=1e-6)
+    wexp = (target / expected) ** beta / (target / expected).max() ** beta
     np.testing.assert_allclose(np.asarray(w), wexp[np.asarray(idx)], rtol=1e-5)
+
+
+def test_positive_share_weights_keep_the_rebalancing_at_beta_1():
+    """At beta = 1 the weighted minibatch puts s + (1 - s) n_pos / n of the loss on the
+    successes (the probe's half-success minibatches), not the buffer's base rate n_pos / n:
+    weights towards uniform would undo the oversampling in expectation."""
+    cap, s = 64, 0.5
+    reward = np.zeros(50)
+    reward[[3, 17, 40]] = 1  # 3 successes among 50 stored: base rate 6%
+    buf = rb.update_priorities(_sparse(reward.tolist(), cap), jnp.arange(50),
+                               jnp.linspace(0.05, 1.5, 50), 0.0)
+    idx, batch, w = rb.sample(buf, jax.random.PRNGKey(3), 400_000, 0.7, 1.0, positive_share=s)
+    w = np.asarray(w)
+    share = float((w * np.asarray(batch.reward)).sum() / w.sum())
+    assert abs(share - (s + (1 - s) * 3 / 50)) < 0.01, share
+    assert 0 < w.min() and w.max() <= 1.0 + 1e-6
 
 
 def test_positive_share_without_successes_or_zero_is_plain_per():

@@ -11,8 +11,15 @@ Schaul et al. (2016), proportional variant, with a FIFO ring of fixed capacity:
 Optionally (`positive_share` s > 0; not in the paper, 0 = the paper) the draw is from the
 mixture (1 - s) P + s P_pos, P_pos being P restricted to the stored transitions with reward
 > 0 (the successes of a sparse-reward task) and renormalised, so that about a share s of each
-minibatch are successes; the importance weights are those of the mixture. With no success
-stored, the draw is P's.
+minibatch are successes. This rebalances the classes, and the importance weights keep the
+rebalancing: they correct the draw towards the class-balanced distribution
+T(i) = (1 - s) / n + s [reward_i > 0] / n_pos (uniform within each class), not towards the
+uniform 1 / n, i.e. w_i = (T(i) / P_mix(i))^beta over its largest value. (Weights towards
+1 / n would undo the rebalancing in expectation once beta reaches 1: the loss would again be
+the buffer's ~1.5% successes, only with less variance.) With beta = 1 the expected weighted
+loss is T's: a share s + (1 - s) n_pos / n of it on successes, the minibatches of
+`python -m wce_mjx.probe --positive_share s`. With no success stored, the draw and weights
+are P's.
 Everything here is jit-able and vmaps over a leading seed axis.
 """
 
@@ -97,6 +104,17 @@ def probabilities(replay: Replay, alpha: float | jax.Array,
     return probs
 
 
+def target_probabilities(replay: Replay, positive_share: float) -> jax.Array:
+    """T, float32 [capacity]: the distribution the importance weights correct towards (0 for
+    empty slots): (1 - s) / n + s [reward > 0] / n_pos, or 1 / n with no success stored."""
+    filled = jnp.arange(replay.capacity) < replay.size
+    positive = (replay.data.reward > 0) & filled
+    n = jnp.maximum(replay.size, 1).astype(jnp.float32)
+    n_pos = jnp.sum(positive).astype(jnp.float32)
+    balanced = (1.0 - positive_share) / n + positive_share * positive / jnp.maximum(n_pos, 1.0)
+    return jnp.where(filled, jnp.where(n_pos > 0, balanced, 1.0 / n), 0.0)
+
+
 def sample(replay: Replay, key: chex.PRNGKey, batch_size: int, alpha: float | jax.Array,
            beta: float | jax.Array,
            positive_share: float = 0.0) -> tuple[jax.Array, Transition, jax.Array]:
@@ -110,8 +128,14 @@ def sample(replay: Replay, key: chex.PRNGKey, batch_size: int, alpha: float | ja
     u = jax.random.uniform(key, (batch_size,), maxval=cdf[-1])
     idx = jnp.minimum(jnp.searchsorted(cdf, u, side="right"), replay.size - 1)
     n = replay.size.astype(jnp.float32)
+    # the paper's: towards uniform 1 / n, over the largest weight (n * min P)^-beta
     p_min = jnp.min(jnp.where(filled, probs, jnp.inf))
     weights = (n * probs[idx]) ** (-beta) / (n * p_min) ** (-beta)
+    if positive_share > 0:  # towards the class-balanced T (module docstring), if any success
+        ratio = jnp.where(filled, target_probabilities(replay, positive_share)
+                          / jnp.maximum(probs, 1e-30), 0.0)
+        balanced = (ratio[idx] / jnp.max(ratio)) ** beta
+        weights = jnp.where(jnp.any((replay.data.reward > 0) & filled), balanced, weights)
     batch = jax.tree_util.tree_map(lambda x: x[idx], replay.data)
     return idx.astype(jnp.int32), batch, weights.astype(jnp.float32)
 
