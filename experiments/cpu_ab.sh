@@ -14,10 +14,16 @@
 #   AB=share:               --ddpg.positive_share 0.5 with the paper's 1,024-grasp replay vs a
 #                           4,096 one (holds every grasp of the run), both as AB=l2's A
 #                           (its preact0.01 arm is the share-0 baseline) -> results/cpu-share/
+#                           (measured with importance weights towards uniform, which undid the
+#                           oversampling; replay.py since 1f55b5b weights towards the
+#                           class-balanced distribution)
+#   AB=balanced:            AB=share's two arms again at the current code (weights that keep
+#                           the rebalancing) -> results/cpu-share-balanced/
 # Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md}: greedy-phase success
 # of the collected grasps (after the schedules end) with an exact two-sided Fisher test, and
 # the actors' saturation.
-#   usage: [AB=objective|preact|workspace|l2|share] bash experiments/cpu_ab.sh [--skip-train]
+# DIAG_ARGS is appended to diagnose (e.g. "--critic-auc 1000 --collect-batch 250").
+#   usage: [AB=objective|preact|workspace|l2|share|balanced] bash experiments/cpu_ab.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 AB=${AB:-objective}
@@ -37,7 +43,10 @@ case "$AB" in
   share) RES=experiments/results/cpu-share; names=(share0.5 share0.5-buf4096)
     common=(--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01)
     flags=("--ddpg.positive_share 0.5" "--ddpg.positive_share 0.5 --ddpg.buffer_size 4096") ;;
-  *) echo "AB must be objective, preact, workspace, l2 or share, got $AB" >&2; exit 2 ;;
+  balanced) RES=experiments/results/cpu-share-balanced; names=(bal0.5 bal0.5-buf4096)
+    common=(--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01)
+    flags=("--ddpg.positive_share 0.5" "--ddpg.positive_share 0.5 --ddpg.buffer_size 4096") ;;
+  *) echo "AB must be objective, preact, workspace, l2, share or balanced, got $AB" >&2; exit 2 ;;
 esac
 mkdir -p "$RES"
 for i in 0 1; do
@@ -51,7 +60,8 @@ for i in 0 1; do
       --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 \
       "${common[@]}" ${flags[$i]}
   fi
-  $PY -m wce_mjx.diagnose --run "cpu-ab-$name" --out "$RES/$name" --episodes 30
+  # shellcheck disable=SC2086
+  $PY -m wce_mjx.diagnose --run "cpu-ab-$name" --out "$RES/$name" --episodes 30 ${DIAG_ARGS:-}
   cp "experiments/runs/cpu-ab-$name/metrics.jsonl" "$RES/$name/"
 done
 $PY - "$RES" "${names[@]}" "$AB" <<'PYEOF'
