@@ -5,7 +5,7 @@ import dataclasses
 
 import pytest
 
-from wce_mjx.bench import scaling
+from wce_mjx.bench import profile, scaling
 from wce_mjx.bench import train as bench_train
 
 
@@ -19,3 +19,55 @@ def test_benchmark_training_configs_validate(quick):
         scaling.train_config(seeds, quick).validate()
     if not quick:
         assert base.env.camera.image_size == 128 and base.ddpg.batch_size == 256
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_profile_configs_validate(quick):
+    for phase, seeds in profile.CASES[quick]:
+        cfg = profile.profile_config(quick, phase, seeds)
+        cfg.validate()
+        assert cfg.chunk == cfg.ddpg.num_envs and cfg.train_sl == (phase == "sl")
+
+
+def test_profile_summary_counts_stream_kernels_once_and_attributes_scopes():
+    meta = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/device:GPU:0"}},
+            {"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/host:CPU"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 7, "args": {"name": "Stream #7"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 9, "args": {"name": "XLA Ops"}}]
+
+    def k(name, ts, dur, tid=7, op=None):
+        return {"ph": "X", "pid": 1, "tid": tid, "name": name, "ts": ts, "dur": dur,
+                "args": {"hlo_op": op or name}}
+
+    kernels = [k("gemm_a", 0, 10, op="dot.1"), k("fusion.2", 5, 10),  # overlap 5..10
+               k("fusion.3", 40, 20), k("fusion.4", 100, 0)]
+    dup = [k(e["name"], e["ts"], e["dur"], tid=9) for e in kernels]  # the XLA Ops repeat
+    host = [{"ph": "X", "pid": 2, "tid": 1, "name": "launch", "ts": 0, "dur": 500, "args": {}}]
+    ops = {"dot.1": "jit(chunk)/while/body/update/dot_general",
+           "fusion.2": "jit(chunk)/collect/while/body/mul",
+           "fusion.3": "jit(chunk)/collect/update/add"}  # innermost scope counts
+    s = profile.summarise_trace(meta + kernels + dup + host, iters=2, ops=ops)
+    assert s["device"] == ["/device:GPU:0"] and s["kernel_source"] == "stream threads"
+    assert s["kernels_per_iter"] == 2.0
+    assert s["busy_ms_per_iter"] == pytest.approx((15 + 20) / 1e3 / 2)
+    assert s["busy_share"] == pytest.approx(35 / 100)
+    assert s["by_scope"] == pytest.approx({"update": 30 / 2e3, "collect": 10 / 2e3,
+                                           "unattributed": 0.0})
+    assert [t["name"] for t in s["top"]][:2] == ["fusion.3", "gemm_a"]
+    assert {t["name"] for t in s["threads"]} == {"Stream #7", "XLA Ops"}
+
+
+def test_op_names_read_the_name_stack_of_a_compiled_module():
+    import jax
+    import jax.numpy as jnp
+
+    def f(x):
+        with jax.named_scope("update"):
+            x = jnp.tanh(x @ x)
+        with jax.named_scope("collect"):
+            return jnp.sin(x) * 3.0
+
+    text = jax.jit(f).lower(jnp.ones((4, 4))).compile().as_text()
+    scopes = {profile.scope_of(v) for v in profile.op_names(text).values()}
+    assert {"update", "collect"} <= scopes
+    assert profile.scope_of("jit(f)/while/body/add") == "unattributed"

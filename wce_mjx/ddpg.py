@@ -288,9 +288,10 @@ class Trainer:
                 a = self.searched(state.agent.critic, obs, a, k_search)
             return explore(k, a, sched["eps"], sched["sigma"], self.task.periodic_dims), metrics
 
-        carry, transitions, policy_metrics = self.collect(state, k_collect, policy)
-        state = state.replace(replay=replay_lib.add(state.replay, transitions), carry=carry,
-                              key=key)
+        with jax.named_scope("collect"):  # names the kernels in profiles (bench profile)
+            carry, transitions, policy_metrics = self.collect(state, k_collect, policy)
+            state = state.replace(replay=replay_lib.add(state.replay, transitions),
+                                  carry=carry, key=key)
         return state, k_update, {"eps": sched["eps"], "sigma": sched["sigma"],
                                  "explore_reward": jnp.mean(transitions.reward),
                                  **policy_metrics}
@@ -304,8 +305,9 @@ class Trainer:
                                        state.iteration + i)
             return (agent, rb), m
 
-        (agent, replay), m = jax.lax.scan(one, (state.agent, state.replay),
-                                          jnp.arange(self.cfg.num_envs))
+        with jax.named_scope("update"):
+            (agent, replay), m = jax.lax.scan(one, (state.agent, state.replay),
+                                              jnp.arange(self.cfg.num_envs))
         state = state.replace(agent=agent, replay=replay,
                               iteration=state.iteration + self.cfg.num_envs)
         return state, jax.tree_util.tree_map(jnp.mean, m)

@@ -131,10 +131,12 @@ class SLTrainer:
 
     def round(self, state: SLState, _: Any = None) -> tuple[SLState, dict[str, jax.Array]]:
         key, k_batch = jax.random.split(state.key)
-        obs, targets, valid = self.batch(k_batch)
-        loss, grad = jax.value_and_grad(self.loss)(state.params, obs, targets, valid)
-        upd, opt = self.tx.update(grad, state.opt, state.params)
-        params = optax.apply_updates(state.params, upd)
+        with jax.named_scope("sl_batch"):  # names the kernels in profiles (bench profile)
+            obs, targets, valid = self.batch(k_batch)
+        with jax.named_scope("sl_update"):
+            loss, grad = jax.value_and_grad(self.loss)(state.params, obs, targets, valid)
+            upd, opt = self.tx.update(grad, state.opt, state.params)
+            params = optax.apply_updates(state.params, upd)
         return SLState(params=params, opt=opt, key=key, iteration=state.iteration + 1), {
             "sl_loss": loss}
 

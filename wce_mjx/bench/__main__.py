@@ -4,6 +4,7 @@
     python -m wce_mjx.bench --quick         # small sizes: a smoke test of the benchmarks on a CPU
     python -m wce_mjx.bench world camera    # a subset
     python -m wce_mjx.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
+    python -m wce_mjx.bench profile         # where a training chunk's device time goes
     python -m wce_mjx.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
 Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
@@ -22,7 +23,8 @@ from pathlib import Path
 from wce_mjx.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
-EXTRA = ("scaling", "overhead")  # by name only: multi-GPU scaling; training time breakdown
+# by name only: multi-GPU scaling; training time breakdown; a profiler trace of the chunks
+EXTRA = ("scaling", "overhead", "profile")
 
 
 def main(argv: list[str] | None = None) -> int:
