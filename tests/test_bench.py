@@ -71,3 +71,17 @@ def test_op_names_read_the_name_stack_of_a_compiled_module():
     scopes = {profile.scope_of(v) for v in profile.op_names(text).values()}
     assert {"update", "collect"} <= scopes
     assert profile.scope_of("jit(f)/while/body/add") == "unattributed"
+
+
+def test_markdown_tables_show_dicts_inline_and_lists_as_their_own_tables(tmp_path, monkeypatch):
+    from wce_mjx.bench import report
+
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    bench = tmp_path / "bench"
+    report.record("profile", [{"phase": "ddpg", "seeds": 5, "by_scope": {"update": 1.5},
+                               "top": [{"name": "fusion.1", "ms_per_iter": 0.25}]}], bench)
+    md = tmp_path / "B.md"
+    report.render_markdown(bench, md)
+    text = md.read_text()
+    assert "| phase | seeds | by_scope |" in text and "| ddpg | 5 | update 1.5 |" in text
+    assert "top (phase ddpg, seeds 5):" in text and "| fusion.1 | 0.25 |" in text

@@ -69,7 +69,16 @@ def record(name: str, rows: list[dict[str, Any]], out: Path = DEFAULT_OUT) -> Pa
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:,.4g}" if abs(v) < 1e4 else f"{v:,.0f}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} {_fmt(x)}" for k, x in v.items())
     return str(v)
+
+
+def _table(rows: list[dict[str, Any]]) -> list[str]:
+    """A markdown table of rows (scalar and dict values; list values are left out)."""
+    cols = list(dict.fromkeys(k for r in rows for k, v in r.items() if not isinstance(v, list)))
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    return lines + ["| " + " | ".join(_fmt(r.get(c, "")) for c in cols) + " |" for r in rows]
 
 
 def render_markdown(bench_dir: Path = DEFAULT_OUT, md: Path = ROOT / "BENCHMARKS.md") -> None:
@@ -82,11 +91,14 @@ def render_markdown(bench_dir: Path = DEFAULT_OUT, md: Path = ROOT / "BENCHMARKS
         parts.append(f"card: {data['card']} | date: {data['date']} | commit: {data['commit']} "
                      f"| jax {data['jax']} | file: `{path.relative_to(ROOT)}`\n")
         if rows:
-            cols = list(dict.fromkeys(k for r in rows for k in r))
-            parts.append("| " + " | ".join(cols) + " |")
-            parts.append("|" + "---|" * len(cols))
-            for r in rows:
-                parts.append("| " + " | ".join(_fmt(r.get(c, "")) for c in cols) + " |")
+            parts.extend(_table(rows))
+        for i, r in enumerate(rows):  # list values (e.g. a profile's top kernels): the first 10
+            for key, v in r.items():
+                if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+                    label = ", ".join(f"{k} {r[k]}" for k in ("phase", "seeds", "part")
+                                      if k in r) or f"row {i + 1}"
+                    parts.append(f"\n{key} ({label}):\n")
+                    parts.extend(_table(v[:10]))
     parts.append(END)
     text = md.read_text() if md.exists() else "# Benchmarks\n\n"
     if BEGIN in text and END in text:
