@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Reproduce the paper at full scale on one GPU: DDPG with 5 seeds (one vmapped program) and SL
-# on the paper preset, then Table I (SL, DDPG, CE, DDPG-CE, DDPG-WCE; 100 episodes per block,
-# all 18 blocks), the ablation (Figs. 4, 5), Figs. 1, 2 and the training curves, with
-# provenance (commit, card, wall-clock of each stage) in provenance.json.
+# (1 seed: --sl_seeds) on the paper preset, then Table I (SL, DDPG, CE, DDPG-CE, DDPG-WCE;
+# 100 episodes per block, all 18 blocks), the ablation (Figs. 4, 5), Figs. 1, 2 and the
+# training curves, with provenance (commit, card, wall-clock of each stage) in provenance.json.
 #
 #   bash experiments/reproduce.sh all   [train flags]   # everything in one go
 #   bash experiments/reproduce.sh train [train flags]   # stage 1: train, export the parameters
@@ -100,7 +100,8 @@ if [ "$stage" = all ] || [ "$stage" = train ]; then
     done
     run_stage train $PY -m wce_mjx.train --resume "$RUN" "${limit[@]}"
   else
-    run_stage train $PY -m wce_mjx.train --preset paper --seeds 5 --run_name "$RUN" \
+    # SL is one baseline agent in the paper, and each SL seed costs ~150 s on an H100: 1 seed
+    run_stage train $PY -m wce_mjx.train --preset paper --seeds 5 --sl_seeds 1 --run_name "$RUN" \
       --eval_every 5000 --eval_episodes 20 "$@"
   fi
   train_rc=$last_rc

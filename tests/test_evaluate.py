@@ -54,6 +54,21 @@ def test_summarise_pairs_and_splits():
     assert len(s["per_block"]) == 18 * 2 * 2
 
 
+def test_sl_with_fewer_seeds_is_paired_over_its_seeds():
+    ids = np.repeat(np.arange(1, 19), 4)
+    rng = np.random.default_rng(1)
+    r = {"_block_ids": ids, "SL": rng.integers(0, 2, (1, 72)).astype(float),
+         "DDPG-WCE": rng.integers(0, 2, (3, 72)).astype(float)}
+    s = evaluate.summarise(r)
+    te = s["splits"]["test"]
+    m = evaluate.split_mask(ids, "test")
+    assert te["SL"]["seeds"] == 1 and te["DDPG-WCE"]["seeds"] == 3
+    assert te["SL"]["paired_vs_DDPG-WCE"] == evaluate.mcnemar_exact(r["SL"][:, m],
+                                                                    r["DDPG-WCE"][:1, m])
+    md = evaluate.table1_markdown(s, {"seeds": 3})
+    assert "SL 1 (paired over those)" in md
+
+
 def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     out = tmp_path / "results"
     args = ["--run", str(finished_run), "--episodes", "1", "--out", str(out)]

@@ -145,6 +145,8 @@ def _main_error(capsys, argv):
     (["--env.camera.image_size", "0"], "env.camera.image_size"),
     (["--seeds", "0"], "seeds"),
     (["--seeds", "4", "--seed_vmap", "3"], "seed_vmap"),
+    (["--seeds", "2", "--sl_seeds", "3"], "sl_seeds"),
+    (["--sl_seeds", "-1"], "sl_seeds"),
     (["--time-limit", "0"], "--time-limit"),
     (["--chunk", "333"], "chunk"),
     (["--preset", "nope"], "preset"),
@@ -259,3 +261,17 @@ def test_runs_written_before_actor_objective_resume_with_the_logit(tmp_path):
     del data["ddpg"]["actor_objective"]
     (tmp_path / "config.json").write_text(json.dumps(data))
     assert train.load_config(tmp_path).ddpg.actor_objective == "logit"
+
+
+def test_sl_seeds_trains_fewer_sl_seeds_with_the_first_keys(tmp_path):
+    cfg = tiny_cfg(seeds=2, sl_seeds=1, sl=dataclasses.replace(tiny_cfg().sl, iterations=16))
+    np.testing.assert_array_equal(np.asarray(train.seed_keys(cfg, "sl")),
+                                  np.asarray(train.seed_keys(tiny_cfg(seeds=2), "sl"))[:1])
+    assert train.seed_keys(cfg, "ddpg").shape == (2, 2)
+    sl_phase = next(p for p in train.build(cfg)[2] if p.name == "sl")  # SL alone: cheaper
+    state, summary = train.run_phase(sl_phase, cfg, tmp_path, train.Logger(tmp_path),
+                                     train._Interrupt())
+    assert summary["iteration"] == 16
+    assert {x.shape[0] for x in jax.tree_util.tree_leaves(state.params)} == {1}
+    logged = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert {r["seed"] for r in logged} == {0}

@@ -254,6 +254,10 @@ class TrainConfig:
     preset: str = "paper"
     seed: int = 0  # seeds run are seed, seed + 1, ..., seed + seeds - 1
     seeds: int = 1
+    # SL's seeds: seed, ..., seed + sl_seeds - 1, the first of DDPG's (0 = as many as DDPG).
+    # The paper's SL is one baseline agent; on one H100 each SL seed costs ~150 s (50k
+    # iterations, 2.97 ms each), so reproduce.sh trains DDPG with 5 seeds and SL with 1.
+    sl_seeds: int = 0
     run_name: str = ""  # folder under experiments/runs/ ("" = preset + timestamp)
     chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk
     # seeds whose network updates run side by side with vmap (0 = all of them); the groups
@@ -275,6 +279,10 @@ class TrainConfig:
     ddpg: DDPGConfig = DDPGConfig()
     sl: SLConfig = SLConfig()
 
+    def phase_seeds(self, phase: str) -> int:
+        """How many seeds phase "ddpg" or "sl" trains."""
+        return self.sl_seeds or self.seeds if phase == "sl" else self.seeds
+
     def validate(self, prefix: str = "") -> None:
         p = (prefix + ".") if prefix else ""
         self.env.validate(f"{p}env")
@@ -283,6 +291,8 @@ class TrainConfig:
         self.sl.validate(f"{p}sl")
         _check(self.seeds >= 1, f"{p}seeds", f"must be >= 1, got {self.seeds}")
         _check(self.seed >= 0, f"{p}seed", f"must be >= 0, got {self.seed}")
+        _check(0 <= self.sl_seeds <= self.seeds, f"{p}sl_seeds",
+               f"must be 0 (as many as seeds) or 1 .. seeds ({self.seeds}), got {self.sl_seeds}")
         _check(self.chunk >= 1, f"{p}chunk", f"must be >= 1, got {self.chunk}")
         _check(0 <= self.seed_vmap <= self.seeds and (self.seed_vmap == 0
                                                       or self.seeds % self.seed_vmap == 0),

@@ -11,7 +11,8 @@ Statistics, per split (train = 7 blocks, test = 11 blocks):
   seed (the paper evaluates one agent), computed at the seed-mean rate;
 - seed_mean / seed_std / seed_min / seed_max: the spread of the per-seed rates;
 - paired test of DDPG-WCE against every other approach: exact McNemar test on the discordant
-  episode pairs (same placement, same seed), two-sided.
+  episode pairs (same placement, same seed), two-sided; SL trained with fewer seeds
+  (`--sl_seeds`, its seeds are DDPG's first) is paired over its seeds.
 
 Writes `experiments/results/<run>/table1.md`, `table1.json`, `table1_per_block.csv` and
 `table1_outcomes.npz` (every episode's outcome, for pairing runs: `wce_mjx.compare`).
@@ -225,9 +226,10 @@ def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE") -> di
                        "seed_min": float(per_seed.min()), "seed_max": float(per_seed.max()),
                        "per_seed": [float(x) for x in per_seed], "episodes_per_seed": int(m.sum()),
                        "seeds": int(r.shape[0])}
-            if reference in rewards and a != reference:
-                rows[a]["paired_vs_" + reference] = mcnemar_exact(rewards[a][:, m],
-                                                                  rewards[reference][:, m])
+            if reference in rewards and a != reference:  # over the seeds both have (SL
+                k = min(len(rewards[a]), len(rewards[reference]))  # may have fewer: the first)
+                rows[a]["paired_vs_" + reference] = mcnemar_exact(rewards[a][:k, m],
+                                                                  rewards[reference][:k, m])
         out["splits"][split] = rows
     for b in blocks.catalog():
         m = ids == b.id
@@ -251,6 +253,10 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
              "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
              "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
     tr, te = summary["splits"]["train"], summary["splits"]["test"]
+    fewer = {a: r["seeds"] for a, r in tr.items() if r["seeds"] != meta.get("seeds", r["seeds"])}
+    if fewer:
+        lines.insert(4, "Seeds per approach where fewer: " + ", ".join(
+            f"{a} {n} (paired over those)" for a, n in fewer.items()) + ".")
     for a in tr:
         def cell(r):
             return (f"{100 * r['seed_mean']:.2f} +- {100 * r['ci95']:.2f}% "
@@ -388,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = summarise(rewards)
-    seeds = int(next(v for k, v in rewards.items() if not k.startswith("_")).shape[0])
+    seeds = max(int(v.shape[0]) for k, v in rewards.items() if not k.startswith("_"))
     meta = meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else RESULTS / run_dir.name
     write_results(out_dir, "table1", summary, meta, table1_markdown(summary, meta), rewards)

@@ -119,7 +119,7 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
     trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
     rounds = cfg.chunk // cfg.ddpg.num_envs
-    seeds = functools.partial(over_seeds, seeds=cfg.seeds, seed_vmap=cfg.seed_vmap)
+    seeds = functools.partial(over_seeds, seeds=cfg.phase_seeds("sl"), seed_vmap=cfg.seed_vmap)
     phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
                     jax.jit(ddpg_chunk(trainer, rounds, cfg.seeds, cfg.seed_vmap),
                             donate_argnums=0),
@@ -159,10 +159,11 @@ def progress_evaluator(cfg: TrainConfig, env: Any, nets: Any
 
 
 def seed_keys(cfg: TrainConfig, phase: str) -> jax.Array:
-    """Keys [S, 2]: seed s of an S-seed run gets the key a 1-seed run with seed s gets."""
+    """Keys [S, 2] (S = the phase's seeds): seed s of an S-seed run gets the key a 1-seed
+    run with seed s gets."""
     salt = {"ddpg": 0, "sl": 1}[phase]
     return jnp.stack([jax.random.fold_in(jax.random.PRNGKey(cfg.seed + i), salt)
-                      for i in range(cfg.seeds)])
+                      for i in range(cfg.phase_seeds(phase))])
 
 
 # ----------------------------------------------------------------------------- run folder
@@ -259,7 +260,7 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
 
     ckpt_dir = run_dir / "checkpoints" / phase.name
     keys = seed_keys(cfg, phase.name)
-    seeds = [cfg.seed + i for i in range(cfg.seeds)]
+    seeds = [cfg.seed + i for i in range(cfg.phase_seeds(phase.name))]
     abstract = jax.eval_shape(phase.init, keys)
     if mesh is not None:
         keys = sharding.shard_batch(keys, mesh)
@@ -278,7 +279,7 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         state = phase.init(keys)
         jax.block_until_ready(state)
         init_s = time.time() - t0
-        print(f"[{phase.name}] initialised {cfg.seeds} seed(s) in {init_s:.1f} s")
+        print(f"[{phase.name}] initialised {len(seeds)} seed(s) in {init_s:.1f} s")
     summary: dict[str, Any] = {"start_iteration": it,
                                "init_s": init_s}
     t_start, chunks, last = time.time(), 0, {}
@@ -299,7 +300,7 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
                           f"(seeds {bad_seeds}); stopped. Last good checkpoint: "
                           f"{ckpt_dir / str(good) if good is not None else 'none'}")
         # seconds since this phase (re)started, compile included: throughput and ETA from the log
-        metrics["wall_s"] = np.full(cfg.seeds, time.time() - t_start)
+        metrics["wall_s"] = np.full(len(seeds), time.time() - t_start)
         logger.log(phase.name, it, seeds, metrics)
         if phase.progress is not None and cfg.eval_every and it % cfg.eval_every == 0:
             logger.log("eval", it, seeds, phase.progress(state))
@@ -359,7 +360,9 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     try:
         with _Interrupt() as interrupt:
             for phase in phases:
-                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks, mesh,
+                n = cfg.phase_seeds(phase.name)  # fewer SL seeds may not split over the mesh
+                pmesh = mesh if mesh is not None and n % mesh.devices.size == 0 else None
+                _, s = run_phase(phase, cfg, run_dir, logger, interrupt, max_chunks, pmesh,
                                  deadline)
                 s["total_wall_s"] = record_segment(run_dir, phase.name, s)
                 summary["phases"][phase.name] = s
