@@ -123,10 +123,14 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
 
 
 def load_trace(directory: Path) -> list[dict[str, Any]]:
-    """The events of the newest perfetto trace under `directory`."""
-    paths = sorted(directory.rglob("*perfetto_trace.json.gz"), key=lambda p: p.stat().st_mtime)
+    """The events of the newest perfetto (or else TensorBoard-format) JSON trace under
+    `directory`."""
+    paths = (sorted(directory.rglob("*perfetto_trace.json.gz"), key=lambda p: p.stat().st_mtime)
+             or sorted(directory.rglob("*.trace.json.gz"), key=lambda p: p.stat().st_mtime))
     if not paths:
-        raise FileNotFoundError(f"no perfetto_trace.json.gz under {directory}")
+        found = sorted(str(p.relative_to(directory)) for p in directory.rglob("*") if p.is_file())
+        raise FileNotFoundError(f"no perfetto_trace.json.gz or *.trace.json.gz under "
+                                f"{directory}; it holds {found}")
     data = json.loads(gzip.open(paths[-1]).read())
     return data["traceEvents"] if isinstance(data, dict) else data
 
