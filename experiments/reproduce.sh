@@ -16,11 +16,11 @@
 # plus $OUT/run.tgz.part-aa, -ab, ...: the run's config, metrics and exported parameters, ~45 MB
 # for 5 seeds, in 15 MiB parts; `cat run.tgz.part-* | tar -xz -C experiments/runs` unpacks them).
 # A run that `train` stopped early (--time-limit) also packs its newest checkpoints (the whole
-# training state, replay included: 28 MB with the export for one seed at 128x128, measured on
-# the CPU after 32 iterations), so that it can
-# continue on another machine: unpack the parts into an ignored folder of the repo, carry it,
-# and point CARRY_IN at it (default .run_in); `train` unpacks it when experiments/runs/$RUN
-# does not exist and resumes.
+# training state, replay included; on one H100 at iteration 25,000 a 20,000-grasp replay's
+# checkpoint was 22 MB on disk), without the export if both would pass PACK_LIMIT_MB, and
+# not at all if the checkpoints alone would. Then it can continue on another machine: unpack
+# the parts into an ignored folder of the repo, carry it, and point CARRY_IN at it (default
+# .run_in); `train` unpacks it when experiments/runs/$RUN does not exist and resumes.
 # The device tool runs one command for at most 10 minutes: if training does not fit with the
 # evaluation, run `train` in one call and `eval` in the next, with the returned run parts
 # unpacked into experiments/runs/ and carried. On a machine with the carried wheels in .whl/,
@@ -33,6 +33,7 @@ RES=${RES:-experiments/results/paper}  # results folder
 EVAL_ARGS=${EVAL_ARGS:-}               # e.g. "--episodes 2" for a CPU smoke test
 CARRY_IN=${CARRY_IN:-.run_in}          # carried run.tgz.part-* of a run stopped elsewhere
 PACK_LIMIT_MB=${PACK_LIMIT_MB:-60}     # an unfinished run packs its checkpoints only below this
+                                       # (PACK_LIMIT_KB, if set, overrides it: for tests)
 mkdir -p "$RES"
 source "$(dirname "$0")/lib.sh"  # carried wheels, PY, stamp
 if [ -n "${OUT:-}" ]; then  # a device may be taken back mid-run: keep the run's log in $OUT
@@ -56,32 +57,39 @@ run_stage() {  # run_stage NAME CMD...  (exit status 130 = stopped by --time-lim
   elif [ "$rc" != 0 ]; then exit "$rc"; fi
 }
 pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, newest checkpoints
-  local files=() f d step
-  for f in config.json metrics.jsonl summary.json segments.jsonl export; do
-    [ -e "experiments/runs/$RUN/$f" ] && files+=("$RUN/$f")
+  local base=() export=() ckpts=() f d step
+  for f in config.json metrics.jsonl summary.json segments.jsonl; do
+    [ -e "experiments/runs/$RUN/$f" ] && base+=("$RUN/$f")
   done
-  local base=("${files[@]}")
+  [ -e "experiments/runs/$RUN/export" ] && export=("$RUN/export")
   if [ "$1" = unfinished ]; then
     for d in "experiments/runs/$RUN"/checkpoints/*/; do
       step=$(find "$d" -mindepth 1 -maxdepth 1 -type d -regex '.*/[0-9]+' -printf '%f\n' \
              | sort -n | tail -1)
-      [ -n "$step" ] && files+=("$RUN/checkpoints/$(basename "$d")/$step")
+      [ -n "$step" ] && ckpts+=("$RUN/checkpoints/$(basename "$d")/$step")
     done
   fi
-  # a call carries at most 64 MiB, so larger checkpoints (a large replay, many seeds) could not
-  # come back in: leave them out. Images compress ~2.4x (one seed, 1,024 grasps: 67 -> 28 MB),
-  # so beyond 4x the limit unpacked, skip the compression too.
-  local raw; raw=$(cd experiments/runs && du -smc "${files[@]}" | tail -1 | cut -f1)
-  local big=0
-  if [ "$1" = unfinished ] && [ "$raw" -gt $((4 * PACK_LIMIT_MB)) ]; then big=1; else
-    tar -C experiments/runs -czf "$OUT/run.tgz" "${files[@]}"
-    if [ "$1" = unfinished ] && \
-       [ "$(stat -c %s "$OUT/run.tgz")" -gt $((PACK_LIMIT_MB * 1024 * 1024)) ]; then big=1; fi
-  fi
-  if [ "$big" = 1 ]; then
-    echo "== checkpoints too large to carry (${raw} MB unpacked): left out; resume on this" \
-         "machine while it is warm"
-    tar -C experiments/runs -czf "$OUT/run.tgz" "${base[@]}"
+  # A call carries at most 64 MiB, so an unfinished run's checkpoints travel only below
+  # PACK_LIMIT_MB packed: first with the export, then without it (the resumed run exports
+  # again), else they are left out (resume on this machine while it is warm). Orbax already
+  # compresses them (a 20,000-grasp replay: 22 MB on disk), so beyond 4x the limit on disk
+  # the gzip is not tried.
+  local limit_kb=${PACK_LIMIT_KB:-$((PACK_LIMIT_MB * 1024))}
+  try_pack() {
+    local kb; kb=$(cd experiments/runs && du -skc "$@" | tail -1 | cut -f1)
+    [ "$kb" -le $((4 * limit_kb)) ] || return 1
+    tar -C experiments/runs -czf "$OUT/run.tgz" "$@"
+    [ "$(stat -c %s "$OUT/run.tgz")" -le $((limit_kb * 1024)) ]
+  }
+  if [ ${#ckpts[@]} -eq 0 ]; then
+    tar -C experiments/runs -czf "$OUT/run.tgz" "${base[@]}" "${export[@]}"
+  elif try_pack "${base[@]}" "${export[@]}" "${ckpts[@]}"; then
+    echo "== packed the checkpoints and the export"
+  elif [ ${#export[@]} -gt 0 ] && try_pack "${base[@]}" "${ckpts[@]}"; then
+    echo "== packed the checkpoints; the export is left out (too large with them)"
+  else
+    echo "== checkpoints too large to carry: left out; resume on this machine while it is warm"
+    tar -C experiments/runs -czf "$OUT/run.tgz" "${base[@]}" "${export[@]}"
   fi
   # in parts of 15 MiB (the device tool returns files of at most 16 MiB)
   split -b 15m "$OUT/run.tgz" "$OUT/run.tgz.part-" && rm "$OUT/run.tgz"
