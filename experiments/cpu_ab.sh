@@ -19,11 +19,15 @@
 #                           class-balanced distribution)
 #   AB=balanced:            AB=share's two arms again at the current code (weights that keep
 #                           the rebalancing) -> results/cpu-share-balanced/
+#   AB=balanced-rep:        positive_share 0 vs 0.5 (1,024 replay), both as AB=balanced's arms,
+#                           at training seed $SEED (default 1): a replicate of the two
+#                           seed-0 results -> results/cpu-share-balanced-seed$SEED/
 # Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md}: greedy-phase success
 # of the collected grasps (after the schedules end) with an exact two-sided Fisher test, and
 # the actors' saturation.
 # DIAG_ARGS is appended to diagnose (e.g. "--critic-auc 1000 --collect-batch 250").
-#   usage: [AB=objective|preact|workspace|l2|share|balanced] bash experiments/cpu_ab.sh [--skip-train]
+#   usage: [AB=objective|preact|workspace|l2|share|balanced|balanced-rep] [SEED=1]
+#          bash experiments/cpu_ab.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 AB=${AB:-objective}
@@ -46,7 +50,12 @@ case "$AB" in
   balanced) RES=experiments/results/cpu-share-balanced; names=(bal0.5 bal0.5-buf4096)
     common=(--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01)
     flags=("--ddpg.positive_share 0.5" "--ddpg.positive_share 0.5 --ddpg.buffer_size 4096") ;;
-  *) echo "AB must be objective, preact, workspace, l2, share or balanced, got $AB" >&2; exit 2 ;;
+  balanced-rep) RES=experiments/results/cpu-share-balanced-seed${SEED:=1}
+    names=(share0-s$SEED bal0.5-s$SEED)
+    common=(--env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01 --seed "$SEED")
+    flags=("--ddpg.positive_share 0" "--ddpg.positive_share 0.5") ;;
+  *) echo "AB must be objective, preact, workspace, l2, share, balanced or balanced-rep," \
+          "got $AB" >&2; exit 2 ;;
 esac
 mkdir -p "$RES"
 for i in 0 1; do
