@@ -3,12 +3,14 @@ summarised on the machine that ran it (the raw trace of one DDPG round holds ~10
 events; it is not brought back).
 
 For the DDPG phase with 1 and 5 seeds (--quick: 1 and 2) and the SL phase with 1 seed, each at
-chunk = one round (num_envs iterations): build, init, two warm-up chunks (compile), the median
-of three timed chunks, then one traced chunk. Rows (one per phase and seed count):
+chunk = one round (num_envs iterations): build, init, compile, two warm-up chunks, the median
+of three timed chunks, then one traced chunk, all calls of one compiled executable. Rows (one
+per phase and seed count):
 - wall_ms_per_iter: the untraced median chunk over its iterations;
 - busy_ms_per_iter: device time covered by at least one kernel (the union of the kernels'
-  intervals), and busy_share = busy / traced wall. A low share means the device waits on
-  kernel launches, host round trips (e.g. a while loop's condition) or the host;
+  intervals), and busy_share = busy / the kernels' span (first start to last end). A low
+  share means the device waits on kernel launches, host round trips (e.g. a while loop's
+  condition) or the host;
 - kernels_per_iter: kernel launches per iteration;
 - by_scope: kernel time per iteration under each `jax.named_scope` the trainers set
   (collect, update, sl_batch, sl_update), found through the compiled module's op_name
@@ -27,14 +29,13 @@ import gzip
 import json
 import re
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import jax
 
 from wce_mjx.bench.report import DEFAULT_OUT, record
-from wce_mjx.bench.train import base_config
+from wce_mjx.bench.train import base_config, time_chunks
 
 SCOPES = ("collect", "update", "sl_batch", "sl_update")
 
@@ -136,26 +137,18 @@ def load_trace(directory: Path) -> list[dict[str, Any]]:
 
 
 def profile_phase(phase: Any, keys: jax.Array, iters: int) -> dict[str, Any]:
-    """Warm up, time and trace one phase's chunk (of `iters` iterations)."""
+    """Compile (once: the compiled module gives the op names and runs every call), warm up,
+    time and trace one phase's chunk (of `iters` iterations)."""
     state = jax.block_until_ready(phase.init(keys))
-    ops = op_names(phase.chunk.lower(state).compile().as_text())  # a persistent cache hit
-    for _ in range(2):  # the first compiles
-        state, m = phase.chunk(state)
-        jax.block_until_ready(m)
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        state, m = phase.chunk(state)
-        jax.block_until_ready(m)
-        times.append(time.perf_counter() - t0)
+    chunk = phase.chunk.lower(state).compile()
+    ops = op_names(chunk.as_text())
+    state, _ = time_chunks(chunk, state, 2)  # warm-up
+    state, median = time_chunks(chunk, state, 3)
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
         with jax.profiler.trace(tmp, create_perfetto_trace=True):
-            state, m = phase.chunk(state)
-            jax.block_until_ready(m)
-        traced = time.perf_counter() - t0
+            state, traced = time_chunks(chunk, state, 1)
         summary = summarise_trace(load_trace(Path(tmp)), iters, ops)
-    return {"wall_ms_per_iter": 1e3 * sorted(times)[1] / iters,
+    return {"wall_ms_per_iter": 1e3 * median / iters,
             "traced_wall_ms_per_iter": 1e3 * traced / iters, **summary}
 
 

@@ -22,22 +22,24 @@ from wce_mjx.bench.report import DEFAULT_OUT, record
 from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, NetworkConfig, SLConfig, TrainConfig
 
 
+def time_chunks(chunk: Any, state: Any, reps: int) -> tuple[Any, float]:
+    """Run a (state-donating) chunk `reps` times -> (the last state, median seconds)."""
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        state, m = chunk(state)
+        jax.block_until_ready(m)
+        times.append(time.perf_counter() - t0)
+    return state, sorted(times)[len(times) // 2]
+
+
 def time_phase(phase: Any, keys: jax.Array, reps: int) -> tuple[float, float, float]:
     """(init_s, first-chunk compile_s, median steady chunk s) of a training phase."""
     t0 = time.perf_counter()
     state = jax.block_until_ready(phase.init(keys))
     init_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, m = phase.chunk(state)
-    jax.block_until_ready(m)
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        state, m = phase.chunk(state)
-        jax.block_until_ready(m)
-        times.append(time.perf_counter() - t0)
-    return init_s, compile_s, sorted(times)[len(times) // 2]
+    state, compile_s = time_chunks(phase.chunk, state, 1)
+    return init_s, compile_s, time_chunks(phase.chunk, state, reps)[1]
 
 
 def _variant(cfg: TrainConfig, reps: int) -> list[dict[str, Any]]:
