@@ -21,6 +21,8 @@
 # not at all if the checkpoints alone would. Then it can continue on another machine: unpack
 # the parts into an ignored folder of the repo, carry it, and point CARRY_IN at it (default
 # .run_in); `train` unpacks it when experiments/runs/$RUN does not exist and resumes.
+# EXPORT_UNFINISHED=0 skips the export of a run that --time-limit stopped (~25 s a call on an
+# H100) when the next call resumes it on the same warm machine; the finishing call exports.
 # The device tool runs one command for at most 10 minutes: if training does not fit with the
 # evaluation, run `train` in one call and `eval` in the next, with the returned run parts
 # unpacked into experiments/runs/ and carried. On a machine with the carried wheels in .whl/,
@@ -32,6 +34,7 @@ RUN=${RUN:-paper}                      # run folder name under experiments/runs/
 RES=${RES:-experiments/results/paper}  # results folder
 EVAL_ARGS=${EVAL_ARGS:-}               # e.g. "--episodes 2" for a CPU smoke test
 CARRY_IN=${CARRY_IN:-.run_in}          # carried run.tgz.part-* of a run stopped elsewhere
+EXPORT_UNFINISHED=${EXPORT_UNFINISHED:-1}  # 0: a run stopped by --time-limit is not exported
 PACK_LIMIT_MB=${PACK_LIMIT_MB:-60}     # an unfinished run packs its checkpoints only below this
                                        # (PACK_LIMIT_KB, if set, overrides it: for tests)
 mkdir -p "$RES"
@@ -84,7 +87,7 @@ pack_run() {  # $OUT/run.tgz.part-*: config, metrics, exports; if unfinished, ne
   if [ ${#ckpts[@]} -eq 0 ]; then
     tar -C experiments/runs -czf "$OUT/run.tgz" "${base[@]}" "${export[@]}"
   elif try_pack "${base[@]}" "${export[@]}" "${ckpts[@]}"; then
-    echo "== packed the checkpoints and the export"
+    echo "== packed the checkpoints${export[*]:+ and the export}"
   elif [ ${#export[@]} -gt 0 ] && try_pack "${base[@]}" "${ckpts[@]}"; then
     echo "== packed the checkpoints; the export is left out (too large with them)"
   else
@@ -113,7 +116,14 @@ if [ "$stage" = all ] || [ "$stage" = train ]; then
       --eval_every 5000 --eval_episodes 20 "$@"
   fi
   train_rc=$last_rc
-  run_stage export $PY -m wce_mjx.train --export "$RUN"
+  if [ "$train_rc" = 130 ] && [ "$EXPORT_UNFINISHED" = 0 ]; then
+    # the next call resumes on this (warm) machine: skip the ~25 s export, and drop an older
+    # one, which no longer matches the checkpoints
+    echo "== export skipped (EXPORT_UNFINISHED=0): $RUN is not finished"
+    rm -rf "experiments/runs/$RUN/export"
+  else
+    run_stage export $PY -m wce_mjx.train --export "$RUN"
+  fi
   cp "experiments/runs/$RUN/metrics.jsonl" "experiments/runs/$RUN/config.json" "$RES/"
   for f in summary.json segments.jsonl; do
     [ -f "experiments/runs/$RUN/$f" ] && cp "experiments/runs/$RUN/$f" "$RES/"
