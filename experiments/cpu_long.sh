@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Does the small CPU run keep learning past 3,200 iterations? AB=balanced-rep's positive_share
+# 0.5 arm (cpu_ab.sh: 32x32 images, batch 32, 1,024 replay, 32 worlds, schedules over 1,280
+# iterations, training seed $SEED, default 1) trained 3x as long, 9,600 iterations, then
+# diagnosed (~28 min on 2 cores: 25 to train, 1.5 each to compile and to diagnose). Writes
+# experiments/results/cpu-long-bal0.5-s$SEED/: metrics.jsonl, diagnose.*, and windows.{json,md}
+# (collected-grasp success per 1,600 iterations after the schedules end; 320 grasps per chunk).
+#   usage: [SEED=1] bash experiments/cpu_long.sh [--skip-train]
+set -euo pipefail
+PY=${PY:-.venv/bin/python}
+SEED=${SEED:-1}
+RUN=cpu-long-bal0.5-s$SEED
+RES=experiments/results/$RUN
+mkdir -p "$RES"
+if [ "${1:-}" != --skip-train ]; then
+  rm -rf "experiments/runs/$RUN"
+  $PY -m wce_mjx.train --preset smoke --run_name "$RUN" --train_sl false \
+    --eval_every 0 --ddpg.iterations 9600 --ddpg.batch_size 32 --ddpg.buffer_size 1024 \
+    --ddpg.prefill 512 --ddpg.num_envs 32 --ddpg.per_beta_iters 1280 --ddpg.eps_iters 1280 \
+    --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 \
+    --env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01 --seed "$SEED" --ddpg.positive_share 0.5
+fi
+$PY -m wce_mjx.diagnose --run "$RUN" --out "$RES" --episodes 30 ${DIAG_ARGS:---critic-auc 1000 --collect-batch 250}
+cp "experiments/runs/$RUN/metrics.jsonl" "$RES/"
+$PY - "$RES" <<'PYEOF'
+import json, sys
+from pathlib import Path
+res = Path(sys.argv[1])
+recs = [json.loads(l) for l in (res / "metrics.jsonl").read_text().splitlines()]
+recs = [r for r in recs if r["phase"] == "ddpg"]
+rows = []
+for lo in range(1280, 9600, 1600):  # schedules end at 1,280; windows of 1,600 iterations
+    w = [r for r in recs if lo < r["iteration"] <= lo + 1600]
+    n = 320 * len(w)
+    s = round(sum(r["explore_reward"] * 320 for r in w))
+    rows.append({"iterations": [lo + 1, min(lo + 1600, 9600)], "grasps": n, "successes": s,
+                 "rate": s / n if n else float("nan")})
+(res / "windows.json").write_text(json.dumps(rows, indent=2))
+lines = ["| iterations | collected-grasp success |", "|---|---|"]
+lines += [f"| {r['iterations'][0]:,}-{r['iterations'][1]:,} | {r['successes']}/{r['grasps']} = "
+          f"{100 * r['rate']:.2f}% |" for r in rows]
+(res / "windows.md").write_text("\n".join(lines) + "\n")
+print("\n".join(lines))
+PYEOF
