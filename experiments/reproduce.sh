@@ -21,8 +21,9 @@
 # not at all if the checkpoints alone would. Then it can continue on another machine: unpack
 # the parts into an ignored folder of the repo, carry it, and point CARRY_IN at it (default
 # .run_in); `train` unpacks it when experiments/runs/$RUN does not exist and resumes.
-# EXPORT_UNFINISHED=0 skips the export of a run that --time-limit stopped (~25 s a call on an
-# H100) when the next call resumes it on the same warm machine; the finishing call exports.
+# EXPORT_UNFINISHED=0 makes `train` skip the export of a run that --time-limit stopped (~25 s
+# a call on an H100) when the next call resumes it on the same warm machine; the finishing
+# call exports (`all` always exports: its evaluation needs the parameters).
 # The device tool runs one command for at most 10 minutes: if training does not fit with the
 # evaluation, run `train` in one call and `eval` in the next, with the returned run parts
 # unpacked into experiments/runs/ and carried. On a machine with the carried wheels in .whl/,
@@ -116,7 +117,7 @@ if [ "$stage" = all ] || [ "$stage" = train ]; then
       --eval_every 5000 --eval_episodes 20 "$@"
   fi
   train_rc=$last_rc
-  if [ "$train_rc" = 130 ] && [ "$EXPORT_UNFINISHED" = 0 ]; then
+  if [ "$train_rc" = 130 ] && [ "$EXPORT_UNFINISHED" = 0 ] && [ "$stage" = train ]; then
     # the next call resumes on this (warm) machine: skip the ~25 s export, and drop an older
     # one, which no longer matches the checkpoints
     echo "== export skipped (EXPORT_UNFINISHED=0): $RUN is not finished"
