@@ -30,6 +30,7 @@
 #          bash experiments/cpu_ab.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
+source "$(dirname "$0")/lib.sh"  # PY, small_run
 AB=${AB:-objective}
 case "$AB" in
   objective) RES=experiments/results/cpu-ab; names=(logit probability); common=()
@@ -61,13 +62,8 @@ mkdir -p "$RES"
 for i in 0 1; do
   name=${names[$i]}
   if [ "${1:-}" != --skip-train ]; then
-    rm -rf "experiments/runs/cpu-ab-$name"
     # shellcheck disable=SC2086
-    $PY -m wce_mjx.train --preset smoke --run_name "cpu-ab-$name" --train_sl false \
-      --eval_every 0 --ddpg.iterations 3200 --ddpg.batch_size 32 --ddpg.buffer_size 1024 \
-      --ddpg.prefill 512 --ddpg.num_envs 32 --ddpg.per_beta_iters 1280 --ddpg.eps_iters 1280 \
-      --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 \
-      "${common[@]}" ${flags[$i]}
+    small_run "cpu-ab-$name" 3200 "${common[@]}" ${flags[$i]}
   fi
   # shellcheck disable=SC2086
   $PY -m wce_mjx.diagnose --run "cpu-ab-$name" --out "$RES/$name" --episodes 30 ${DIAG_ARGS:-}

@@ -8,17 +8,14 @@
 #   usage: [SEED=1] bash experiments/cpu_long.sh [--skip-train]
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
+source "$(dirname "$0")/lib.sh"  # PY, small_run
 SEED=${SEED:-1}
 RUN=cpu-long-bal0.5-s$SEED
 RES=experiments/results/$RUN
 mkdir -p "$RES"
 if [ "${1:-}" != --skip-train ]; then
-  rm -rf "experiments/runs/$RUN"
-  $PY -m wce_mjx.train --preset smoke --run_name "$RUN" --train_sl false \
-    --eval_every 0 --ddpg.iterations 9600 --ddpg.batch_size 32 --ddpg.buffer_size 1024 \
-    --ddpg.prefill 512 --ddpg.num_envs 32 --ddpg.per_beta_iters 1280 --ddpg.eps_iters 1280 \
-    --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 \
-    --env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01 --seed "$SEED" --ddpg.positive_share 0.5
+  small_run "$RUN" 9600 --env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01 --seed "$SEED" \
+    --ddpg.positive_share 0.5
 fi
 $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES" --episodes 30 ${DIAG_ARGS:---critic-auc 1000 --collect-batch 250}
 cp "experiments/runs/$RUN/metrics.jsonl" "$RES/"

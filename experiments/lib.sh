@@ -1,4 +1,5 @@
-# Shared by the device scripts (reproduce.sh, search_in_training.sh, gpu_bench.sh):
+# Shared by the experiment scripts (reproduce.sh, search_in_training.sh, gpu_bench.sh,
+# learning_probe.sh; cpu_ab.sh and cpu_long.sh for small_run):
 #   source "$(dirname "$0")/lib.sh"
 # On a machine without mujoco but with the carried wheels in .whl/ (../shared/tools/gpu-wheels),
 # install them into /tmp/site first; then PY (default python3) runs the package, unbuffered.
@@ -19,4 +20,15 @@ d = json.load(open(path))
 d.setdefault("stages", {})[name] = {"wall_s": secs, **provenance()}
 json.dump(d, open(path, "w"), indent=2)
 PYEOF
+}
+
+small_run() {  # small_run RUN ITERATIONS [train flags]: the CPU A/Bs' small version of the
+  # paper's run (32x32 images from the smoke preset, batch 32, replay 1,024 prefilled with 512,
+  # 32 worlds, eps / sigma / beta schedules over 1,280 iterations; 320 grasps per logged chunk)
+  local run=$1 iters=$2; shift 2
+  rm -rf "experiments/runs/$run"
+  $PY -m wce_mjx.train --preset smoke --run_name "$run" --train_sl false \
+    --eval_every 0 --ddpg.iterations "$iters" --ddpg.batch_size 32 --ddpg.buffer_size 1024 \
+    --ddpg.prefill 512 --ddpg.num_envs 32 --ddpg.per_beta_iters 1280 --ddpg.eps_iters 1280 \
+    --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 "$@"
 }
