@@ -1,11 +1,17 @@
-"""Network shapes and parameter counts (paper architecture)."""
+"""Network shapes and parameter counts; the critics' grasp-aligned views."""
+
+import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
-from wce_mjx.config import ConfigError, NetworkConfig
+from wce_mjx import networks
+from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, NetworkConfig
 from wce_mjx.networks import make_networks, param_count
+
+PAPER = NetworkConfig(critic="paper")
 
 
 def _conv_params(cin: int) -> int:
@@ -14,7 +20,7 @@ def _conv_params(cin: int) -> int:
 
 
 def test_paper_shapes_and_counts():
-    nets = make_networks(NetworkConfig(), (128, 128, 4), 3)
+    nets = make_networks(PAPER, (128, 128, 4), 3)
     actor, critic = nets.init(jax.random.PRNGKey(0))
     flat = 8 * 8 * 32  # 128 / 2^4 = 8 (SAME padding, stride 2)
     fc = lambda fin, fout: fin * 300 + 300 + 300 * 200 + 200 + 200 * fout + fout  # noqa: E731
@@ -31,8 +37,8 @@ def test_paper_shapes_and_counts():
 
 
 def test_params_vmap_over_seeds():
-    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,)),
-                         (16, 16, 4), 3)
+    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,),
+                                       critic="paper"), (16, 16, 4), 3)
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     actor, critic = jax.vmap(nets.init)(keys)
     obs = jnp.zeros((3, 2, 16, 16, 4), jnp.uint8)
@@ -43,7 +49,7 @@ def test_params_vmap_over_seeds():
 
 
 def test_bfloat16_compute_keeps_float32_params():
-    nets = make_networks(NetworkConfig(compute_dtype="bfloat16"), (32, 32, 4), 3)
+    nets = make_networks(NetworkConfig(compute_dtype="bfloat16", critic="paper"), (32, 32, 4), 3)
     actor, _ = nets.init(jax.random.PRNGKey(0))
     assert all(x.dtype == jnp.float32 for x in jax.tree_util.tree_leaves(actor))
     assert nets.actor(actor, jnp.zeros((1, 32, 32, 4), jnp.uint8)).dtype == jnp.float32
@@ -55,7 +61,17 @@ def test_bad_network_settings():
     with pytest.raises(ConfigError, match="net.channels"):
         make_networks(NetworkConfig(channels=(32,), kernels=(7, 5)), (32, 32, 4), 3)
     with pytest.raises(ValueError, match="obs_shape"):
-        make_networks(NetworkConfig(), (32, 32), 3)
+        make_networks(PAPER, (32, 32), 3)
+    with pytest.raises(ConfigError, match="net.critic"):
+        NetworkConfig(critic="crop").validate()
+    with pytest.raises(ConfigError, match="net.fmap_strides"):
+        NetworkConfig(critic="fmap", fmap_strides=(1, 2)).validate()
+    with pytest.raises(ValueError, match="need the env config"):
+        make_networks(NetworkConfig(critic="glimpse"), (32, 32, 4), 3)
+    with pytest.raises(ValueError, match="not \\[S, S, C\\]"):
+        make_networks(NetworkConfig(critic="glimpse"), (3,), 1, env=EnvConfig())
+    with pytest.raises(ValueError, match="image_size"):
+        make_networks(NetworkConfig(actor="coord"), (32, 32, 4), 3, env=EnvConfig())
 
 
 @pytest.mark.parametrize("size,k,s,c", [(32, 7, 2, 4), (16, 5, 2, 32), (8, 3, 2, 32), (15, 5, 2, 3),
@@ -87,10 +103,10 @@ def test_conv_grad_settings_give_the_same_networks():
     import numpy as np
 
     obs = jax.random.randint(jax.random.PRNGKey(0), (4, 16, 16, 4), 0, 256).astype(jnp.uint8)
-    cfg = NetworkConfig(channels=(4, 4), kernels=(5, 3), hidden=(8,))
+    cfg = NetworkConfig(channels=(4, 4), kernels=(5, 3), hidden=(8,), critic="paper")
     a = make_networks(cfg, (16, 16, 4), 3)
     b = make_networks(NetworkConfig(channels=(4, 4), kernels=(5, 3), hidden=(8,),
-                                    conv_grad="xla"), (16, 16, 4), 3)
+                                    conv_grad="xla", critic="paper"), (16, 16, 4), 3)
     pa, _ = a.init(jax.random.PRNGKey(1))
     pb, _ = b.init(jax.random.PRNGKey(1))
     assert jax.tree_util.tree_structure(pa) == jax.tree_util.tree_structure(pb)
@@ -100,3 +116,93 @@ def test_conv_grad_settings_give_the_same_networks():
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
     with pytest.raises(ConfigError, match="conv_grad"):
         NetworkConfig(conv_grad="fast").validate()
+
+
+ENV64 = EnvConfig(camera=CameraConfig(image_size=64))
+
+
+def test_glimpse_critic_shapes_and_counts():
+    """The glimpse critic is the paper's conv stack + FC on a 40 x 40 crop (flatten 3x3x32),
+    with no trunk; one state's image serves many actions (the search's use)."""
+    env = EnvConfig()
+    nets = make_networks(NetworkConfig(), (128, 128, 4), 3, env=env)
+    _, critic = nets.init(jax.random.PRNGKey(0))
+    assert set(critic) == {"head"}
+    fc = 3 * 3 * 32 * 300 + 300 + 300 * 200 + 200 + 200 + 1
+    assert param_count(critic) == _conv_params(4) + fc
+    obs = jax.random.randint(jax.random.PRNGKey(1), (5, 128, 128, 4), 0, 256).astype(jnp.uint8)
+    a = jax.random.uniform(jax.random.PRNGKey(2), (5, 3), minval=-1, maxval=1)
+    q = nets.critic(critic, obs, a)
+    assert q.shape == (5,) and bool(jnp.all((q >= 0) & (q <= 1)))
+    z = nets.head_pre(critic, nets.features(critic, obs))
+    per_state = jnp.stack([nets.q_from_pre(critic, z[i], a[i:i + 1])[0] for i in range(5)])
+    np.testing.assert_allclose(np.asarray(per_state), np.asarray(q), rtol=1e-5, atol=1e-6)
+
+
+def _crop(env, block_pose, grasp_pose, px=20):
+    from wce_mjx.env import GraspEnv, pose_to_action
+
+    world = GraspEnv(env)
+    obs = world.observe(world.reset(jax.random.PRNGKey(0), 5, jnp.asarray(block_pose,
+                                                                         jnp.float32)))
+    a = pose_to_action(jnp.asarray(grasp_pose, jnp.float32), env)
+    return np.asarray(networks.glimpse(obs, a, env, px, 0.24, 0.05))
+
+
+def test_glimpse_moves_and_turns_with_the_scene():
+    """Move and turn the block and the grasp together (a rigid motion of the table): the
+    crop stays the same, up to resampling and perspective; turning only the grasp changes it.
+    Also: a grasp across the 1x3 bar's middle sees the bar along the crop's columns (the
+    fingers close along its rows)."""
+    base = _crop(ENV64, [0.02, -0.03, 0.4], [0.02, -0.03, 0.4])
+    th, t = 1.1, np.array([0.05, 0.04])
+    rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    xy = rot @ np.array([0.02, -0.03]) + t
+    moved = _crop(ENV64, [*xy, 0.4 + th], [*xy, 0.4 + th])
+    other_yaw = _crop(ENV64, [*xy, 0.4 + th], [*xy, 0.4 - th])
+    same, different = np.abs(base - moved).mean(), np.abs(base - other_yaw).mean()
+    assert same < 0.25 * different, (same, different)
+    depth = base[..., 3] > 0.1  # the bar is 5 cm tall, the table 0
+    rows, cols = np.nonzero(depth)
+    assert np.ptp(cols) > 2 * np.ptp(rows), (np.ptp(rows), np.ptp(cols))
+
+
+def test_glimpse_critic_gradient_reaches_the_action():
+    """dQ/da flows through the crop's sampling grid (the actor's gradient in DDPG)."""
+    env = EnvConfig(camera=CameraConfig(image_size=32))
+    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,),
+                                       crop_px=12), (32, 32, 4), 3, env=env)
+    _, critic = nets.init(jax.random.PRNGKey(0))
+    obs = jax.random.randint(jax.random.PRNGKey(1), (3, 32, 32, 4), 0, 256).astype(jnp.uint8)
+    g = jax.grad(lambda a: jnp.sum(nets.critic(critic, obs, a)))(jnp.full((3, 3), 0.1))
+    assert np.all(np.isfinite(np.asarray(g))) and np.all(np.abs(np.asarray(g)).sum(1) > 0)
+
+
+def test_bilinear_matches_pixels_and_interpolates():
+    img = jnp.arange(5 * 6 * 2, dtype=jnp.float32).reshape(5, 6, 2)
+    rc = jnp.array([[2.0, 3.0], [2.5, 3.0], [1.0, 4.25], [-3.0, 1.0]])
+    got = np.asarray(networks.bilinear(img, rc))
+    np.testing.assert_allclose(got[0], img[2, 3])
+    np.testing.assert_allclose(got[1], (img[2, 3] + img[3, 3]) / 2)
+    np.testing.assert_allclose(got[2], 0.75 * img[1, 4] + 0.25 * img[1, 5])
+    np.testing.assert_allclose(got[3], 0.0)  # outside the image
+
+
+def test_coord_actor_and_fmap_critic():
+    """The CoordConv actor sees 2 more input channels (the pixel's action coordinates, +-1 at
+    the workspace edges); the fmap critic's features are its conv map, shared across actions."""
+    env = EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24))
+    xy = networks.action_coords(env)
+    half = env.workspace_half / (math.tan(math.radians(12)) * env.camera.height)
+    np.testing.assert_allclose(xy[0, -1], [(31.5 / 16 - 1) / half, (1 - 0.5 / 16) / half],
+                               rtol=1e-5)
+    cfg = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,), actor="coord",
+                        critic="fmap", fmap_strides=(1, 2), patch_px=5)
+    nets = make_networks(cfg, (32, 32, 4), 3, env=env)
+    actor, critic = nets.init(jax.random.PRNGKey(0))
+    assert actor["trunk"]["params"]["Conv_0"]["kernel"].shape == (3, 3, 6, 4)
+    obs = jax.random.randint(jax.random.PRNGKey(1), (2, 32, 32, 4), 0, 256).astype(jnp.uint8)
+    h = nets.features(critic, obs)
+    assert h.shape == (2, 16, 16, 4)
+    a = jnp.zeros((7, 3))
+    assert nets.q_from_pre(critic, nets.head_pre(critic, h)[0], a).shape == (7,)

@@ -59,6 +59,10 @@ class EnvConfig:
     max_contact_points: int = -1
     camera: CameraConfig = CameraConfig()
 
+    def action_scale(self) -> tuple[float, float, float]:
+        """Action [-1, 1]^3 -> gripper pose (x m, y m, yaw rad): multiply by these."""
+        return (self.workspace_half, self.workspace_half, math.pi / 2)
+
     def validate(self, prefix: str = "env") -> None:
         _check(0 < self.workspace_half <= 0.3, f"{prefix}.workspace_half",
                f"must be in (0, 0.3] m, got {self.workspace_half}")
@@ -79,14 +83,34 @@ class EnvConfig:
         self.camera.validate(f"{prefix}.camera")
 
 
+CRITICS = ("paper", "glimpse", "fmap")  # NetworkConfig.critic
+ACTORS = ("paper", "coord")  # NetworkConfig.actor
+
+
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
-    """Actor and critic: 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3), FC 300, 200."""
+    """Actor and critic: 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3), FC 300, 200.
+
+    The critic's default input is not the paper's (README "Choices": the paper's critic ranks
+    held-out grasps at chance here); `critic="paper"` is the paper's network exactly.
+    """
 
     channels: tuple[int, ...] = (32, 32, 32, 32)
     kernels: tuple[int, ...] = (7, 5, 5, 3)
     stride: int = 2
     hidden: tuple[int, ...] = (300, 200)
+    # the critic's input (README "Choices"): "paper" = the conv trunk on the whole image, the
+    # action joined after it; "glimpse" = the same conv stack and FC layers on a crop of the
+    # image centred on the grasp and turned with it (what lies between the fingers); "fmap" =
+    # a conv feature map once per state, FC layers on a turned patch of it at the grasp
+    critic: str = "glimpse"
+    actor: str = "paper"  # "paper", or "coord": two more input channels, the (x, y) action
+    #                       coordinates of the table point under each pixel (CoordConv)
+    crop_m: float = 0.24  # glimpse / fmap: side of the square around the grasp, m
+    crop_px: int = 40  # glimpse: samples per side (40 ~ the 128 px image's own resolution)
+    crop_z: float = 0.05  # height of the plane the crop is projected from (block tops), m
+    fmap_strides: tuple[int, ...] = (1, 2, 1, 1)  # fmap: stride of each conv of its trunk
+    patch_px: int = 7  # fmap: samples per side of the patch of the feature map
     compute_dtype: str = "float32"  # "float32" or "bfloat16" (params stay float32)
     # how the conv layers' gradients are built: "explicit" writes both as canonical
     # convolutions (wce_mjx.networks.conv_same); "xla" leaves them to autodiff, whose
@@ -105,6 +129,21 @@ class NetworkConfig:
                f"must be 'float32' or 'bfloat16', got {self.compute_dtype!r}")
         _check(self.conv_grad in ("explicit", "xla"), f"{prefix}.conv_grad",
                f"must be 'explicit' or 'xla', got {self.conv_grad!r}")
+        _check(self.critic in CRITICS, f"{prefix}.critic",
+               f"must be one of {', '.join(CRITICS)}, got {self.critic!r}")
+        _check(self.actor in ACTORS, f"{prefix}.actor",
+               f"must be one of {', '.join(ACTORS)}, got {self.actor!r}")
+        _check(self.crop_m > 0 and math.isfinite(self.crop_m), f"{prefix}.crop_m",
+               f"must be > 0 m, got {self.crop_m}")
+        _check(self.crop_px >= 2, f"{prefix}.crop_px", f"must be >= 2, got {self.crop_px}")
+        _check(self.crop_z >= 0 and math.isfinite(self.crop_z), f"{prefix}.crop_z",
+               f"must be >= 0 m, got {self.crop_z}")
+        _check(self.critic != "fmap" or (len(self.fmap_strides) == len(self.channels)
+                                         and all(s >= 1 for s in self.fmap_strides)),
+               f"{prefix}.fmap_strides",
+               f"must be one stride >= 1 per conv layer ({len(self.channels)}), "
+               f"got {self.fmap_strides}")
+        _check(self.patch_px >= 1, f"{prefix}.patch_px", f"must be >= 1, got {self.patch_px}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,6 +313,9 @@ class TrainConfig:
     # phase "eval" in metrics.jsonl (sample-efficiency curves)
     eval_every: int = 0
     eval_episodes: int = 20
+    # with eval_every: also the critic's ROC AUC on this many uniform random grasps of the
+    # training blocks at other held-out placements (0 = off)
+    eval_auc_grasps: int = 0
     env: EnvConfig = EnvConfig()
     net: NetworkConfig = NetworkConfig()
     ddpg: DDPGConfig = DDPGConfig()
@@ -309,6 +351,8 @@ class TrainConfig:
                f"must be 0 or a positive multiple of chunk ({self.chunk}), got {self.eval_every}")
         _check(self.eval_episodes >= 1, f"{p}eval_episodes",
                f"must be >= 1, got {self.eval_episodes}")
+        _check(self.eval_auc_grasps >= 0, f"{p}eval_auc_grasps",
+               f"must be >= 0, got {self.eval_auc_grasps}")
         _check(self.sl.iterations % self.chunk == 0, f"{p}sl.iterations",
                f"must be a multiple of chunk ({self.chunk}), got {self.sl.iterations}")
 

@@ -81,7 +81,7 @@ def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
     from wce_mjx import probe
     from wce_mjx.tasks import GraspTask
 
-    data = probe.collect(GraspTask(env), key, n, min(batch, n))
+    data = evaluate.uniform_grasps(GraspTask(env), key, n, min(batch, n))
     q_of = jax.jit(lambda p, obs, a: probe.critic_q(nets, p, obs, a))
     base = float(data["reward"].mean())
     out = []

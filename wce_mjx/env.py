@@ -213,8 +213,7 @@ def action_to_pose(a: jax.Array, cfg: EnvConfig = DEFAULT_CONFIG) -> jax.Array:
     a = jnp.asarray(a, jnp.float32)
     if a.shape[-1:] != (3,):
         raise ValueError(f"action: last axis must have size 3, got shape {a.shape}")
-    scale = jnp.array([cfg.workspace_half, cfg.workspace_half, math.pi / 2], jnp.float32)
-    return a * scale
+    return a * jnp.array(cfg.action_scale(), jnp.float32)
 
 
 def wrap_yaw(yaw: jax.Array) -> jax.Array:

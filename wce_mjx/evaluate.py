@@ -105,7 +105,7 @@ def seed_params(tree: Any, s: int) -> Any:
     return jax.tree_util.tree_map(lambda x: x[s], tree)
 
 
-def _chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
+def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
     """fn over the leading axis of args in chunks of `chunk` items.
 
     Every chunk is padded to the same size (so one compiled shape serves all) and, with a
@@ -132,6 +132,33 @@ def _chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> 
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
 
 
+def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
+    """Area under the ROC curve (ties count half); nan when one class is absent."""
+    score, label = np.asarray(score, np.float64), np.asarray(label) > 0.5
+    pos, neg = int(label.sum()), int((~label).sum())
+    if pos == 0 or neg == 0:
+        return float("nan")
+    _, tie, count = np.unique(score, return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(count) - (count - 1) / 2)[tie]  # 1-based ranks, averaged over ties
+    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
+
+
+def uniform_grasps(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarray]:
+    """n uniform random grasps of the task's blocks at random placements: obs uint8
+    [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time."""
+    @jax.jit
+    def one(k):
+        k_reset, k_act, k_step = jax.random.split(k, 3)
+        carry = task.reset(k_reset, batch)
+        obs = task.observe(carry)
+        a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
+        return task.step(carry, obs, a, k_step)[1]
+
+    parts = [jax.device_get(one(k)) for k in jax.random.split(key, -(-n // batch))]
+    cat = lambda f: np.concatenate([getattr(p, f) for p in parts])[:n]  # noqa: E731
+    return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
+
+
 class Evaluator:
     """Actions of each approach and the grasp outcomes, for every seed of a run."""
 
@@ -145,7 +172,7 @@ class Evaluator:
         """Actions [S, E, 3] of seed-stacked actor-architecture params."""
         n = len(episodes.block_ids)
         per_chunk = lambda o: jnp.swapaxes(self._actor(params, o), 0, 1)  # noqa: E731  [E', S, 3]
-        return jnp.swapaxes(_chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
+        return jnp.swapaxes(chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
                                      mesh=self.mesh), 0, 1)
 
     def actions(self, approach: str, episodes: Episodes) -> jax.Array:
@@ -163,7 +190,7 @@ class Evaluator:
         out = []
         for s in range(actor.shape[0]):
             critic = seed_params(self.params["critic"], s)
-            a = _chunked(lambda o, m, critic=critic: search.search_critic(
+            a = chunked(lambda o, m, critic=critic: search.search_critic(
                 self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
                 actor[s], mesh=self.mesh)
             out.append(a)
@@ -175,7 +202,7 @@ class Evaluator:
         states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
             (s * e, *x.shape[1:])), episodes.states)
         flat = actions.reshape(s * e, 3)
-        reward, _ = _chunked(self._grasp, s * e, self.cfg.grasp_chunk, states, flat,
+        reward, _ = chunked(self._grasp, s * e, self.cfg.grasp_chunk, states, flat,
                              mesh=self.mesh)
         return np.asarray(reward).reshape(s, e)
 

@@ -1,12 +1,23 @@
-"""Actor and critic networks of the paper, as flax modules with plain-pytree parameters.
+"""Actor and critic networks, as flax modules with plain-pytree parameters.
 
 Paper (section IV-A): 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3), flatten,
 FC 300, FC 200, then 3 outputs (actor) or 1 (critic); the critic's action joins the
 flattened conv output. Each network has its own trunk (the paper does not share them).
 
-The critic is split into `features(s)` (the conv trunk, run once per state) and
-`q_from_features(h, a)` (the head), so a search over actions evaluates the trunk once per
-state and only the head per sampled action (`wce_mjx.search`).
+Every critic is split into `features(s)` (its trunk, run once per state) and
+`q_from_features(h, a)` (its head), and the head again into `pre(h)` (once per state) and
+`post(z, a)` (once per action), so a search over actions (`wce_mjx.search`) runs per
+sampled action only what depends on the action. The critics (`NetworkConfig.critic`):
+- "paper": features = the conv trunk on the whole image [F]; the head's first layer acts
+  on [h; a] (`CriticHead`).
+- "glimpse": features = the image itself; the head resamples a crop_px x crop_px square of
+  crop_m metres centred on the grasp point and turned by the grasp yaw (`glimpse`, bilinear,
+  differentiable in the action), then the paper's conv stack and FC layers on it
+  (`GlimpseHead`). Q depends only on what lies between the fingers, as the physics does.
+- "fmap": features = a conv feature map [H, W, C] (`MapTrunk`, strides fmap_strides); the
+  head samples a turned patch_px x patch_px patch of it at the grasp, then FC (`PatchHead`).
+The actor is the paper's (`actor="paper"`) or the paper's with two CoordConv channels
+(`actor="coord"`: the action coordinates (x, y) of the table point under each pixel).
 
 Critic output kinds:
 - "probability" (grasping): the head returns a logit; Q = sigmoid(logit) is the predicted
@@ -15,23 +26,26 @@ Critic output kinds:
   gradient does not vanish when the sigmoid saturates, unlike squared error on sigmoid(logit).
 - "value" (generic returns, e.g. Pendulum): Q = the head's output, trained with squared error.
 
-Parameters: `{"trunk": ..., "head": ...}` dicts of arrays, so `jax.vmap` over a leading seed
-axis works on them directly.
+Parameters: `{"trunk": ..., "head": ...}` dicts of arrays (the glimpse critic has no
+"trunk"), so `jax.vmap` over a leading seed axis works on them directly.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import chex
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from wce_mjx.config import NetworkConfig
+from wce_mjx import render
+from wce_mjx.config import EnvConfig, NetworkConfig
 
 Params = Any  # a pytree of arrays
 
@@ -112,10 +126,14 @@ class ConvTrunk(nn.Module):
     stride: int
     dtype: Any = jnp.float32
     conv_grad: str = "explicit"  # NetworkConfig.conv_grad
+    coords: EnvConfig | None = None  # CoordConv: append action_coords(coords) as 2 channels
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         x = obs.astype(self.dtype) / jnp.asarray(255.0, self.dtype)
+        if self.coords is not None:
+            xy = jnp.asarray(action_coords(self.coords), self.dtype)
+            x = jnp.concatenate([x, jnp.broadcast_to(xy, (*x.shape[:-1], 2))], axis=-1)
         for c, k in zip(self.channels, self.kernels, strict=True):
             if self.conv_grad == "explicit":
                 x = Conv(c, k, self.stride, self.dtype)(x)
@@ -124,6 +142,163 @@ class ConvTrunk(nn.Module):
                             dtype=self.dtype, param_dtype=jnp.float32)(x)
             x = nn.relu(x)
         return x.reshape(x.shape[:-3] + (-1,)).astype(jnp.float32)
+
+
+def action_coords(env: EnvConfig) -> np.ndarray:
+    """f32[S, S, 2]: the action coordinates (a0, a1) of the table point under each pixel
+    centre (CoordConv channels; 0 at the table centre, +-1 at the workspace edges)."""
+    cam = env.camera
+    s = cam.image_size
+    g = (2.0 * (np.arange(s) + 0.5) / s - 1.0) * math.tan(math.radians(cam.fovy_deg) / 2.0)
+    g = g * cam.height / env.workspace_half
+    return np.stack([np.broadcast_to(g[None, :], (s, s)), np.broadcast_to(-g[:, None], (s, s))],
+                    axis=-1).astype(np.float32)
+
+
+def grasp_points(a: jax.Array, env: EnvConfig, n: int, side_m: float) -> jax.Array:
+    """World (x, y) m of an n x n grid f32[..., n, n, 2] on a square of side_m metres centred
+    on the grasp of actions a [..., 3] and turned with its yaw: rows run along the fingers'
+    closing axis (the gripper's local y), columns across it (local x)."""
+    pose = a.astype(jnp.float32) * jnp.asarray(env.action_scale(), jnp.float32)
+    c, s = jnp.cos(pose[..., 2])[..., None, None], jnp.sin(pose[..., 2])[..., None, None]
+    t = side_m * ((jnp.arange(n, dtype=jnp.float32) + 0.5) / n - 0.5)
+    u, v = t[None, :], t[:, None]  # local x (columns), local y (rows)
+    x = pose[..., 0, None, None] + c * u - s * v
+    y = pose[..., 1, None, None] + s * u + c * v
+    return jnp.stack([x, y], axis=-1)
+
+
+def bilinear(img: jax.Array, rc: jax.Array) -> jax.Array:
+    """img [H, W, C] (any dtype) sampled at (row, col) f32[..., 2] -> f32[..., C]; zero outside
+    the image; differentiable in rc through the interpolation weights."""
+    h, w = img.shape[:2]
+    r0f, c0f = jnp.floor(rc[..., 0]), jnp.floor(rc[..., 1])
+    fr, fc = (rc[..., 0] - r0f)[..., None], (rc[..., 1] - c0f)[..., None]
+    r0, c0 = r0f.astype(jnp.int32), c0f.astype(jnp.int32)
+
+    def at(r: jax.Array, c: jax.Array) -> jax.Array:
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        v = img[jnp.clip(r, 0, h - 1), jnp.clip(c, 0, w - 1)].astype(jnp.float32)
+        return v * inside[..., None]
+
+    return ((at(r0, c0) * (1 - fc) + at(r0, c0 + 1) * fc) * (1 - fr)
+            + (at(r0 + 1, c0) * (1 - fc) + at(r0 + 1, c0 + 1) * fc) * fr)
+
+
+def _per_action(sample: Callable[[jax.Array, jax.Array], jax.Array], x: jax.Array,
+                a: jax.Array, state_ndim: int) -> jax.Array:
+    """sample(one state's x, one action [3]) over actions a [..., 3]: x has the same leading
+    axes as a, or none (one state for every action, as in the search)."""
+    lead = a.shape[:-1]
+    flat = a.reshape((-1, a.shape[-1]))
+    if x.ndim == state_ndim:
+        out = jax.vmap(sample, in_axes=(None, 0))(x, flat)
+    else:
+        chex.assert_equal(x.shape[:-state_ndim], lead)
+        out = jax.vmap(sample)(x.reshape((-1, *x.shape[-state_ndim:])), flat)
+    return out.reshape((*lead, *out.shape[1:]))
+
+
+def glimpse(obs: jax.Array, a: jax.Array, env: EnvConfig, crop_px: int, crop_m: float,
+            crop_z: float) -> jax.Array:
+    """The grasp-aligned crop: images [..., S, S, C] (uint8, or one [S, S, C] for all actions),
+    actions [..., 3] -> f32[..., crop_px, crop_px, C] in [0, 1], sampled on the square of
+    `grasp_points` projected into the camera from the plane at height crop_z."""
+    def one(img: jax.Array, ai: jax.Array) -> jax.Array:
+        rc = render.image_coords(grasp_points(ai, env, crop_px, crop_m), crop_z, env.camera)
+        return bilinear(img, rc)
+
+    return _per_action(one, obs, a, 3) / 255.0
+
+
+class ImageInput(nn.Module):
+    """The glimpse critic's 'trunk': the image itself, unchanged (no parameters)."""
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return obs
+
+
+class GlimpseHead(nn.Module):
+    """Critic head on (images [..., S, S, C] or one [S, S, C], a [..., 3]) -> logit [..., 1]:
+    the paper's conv stack (SAME, ReLU) on `glimpse`, flatten, FC hidden... with ReLU, linear.
+    pre(h) is h (nothing is shared across actions but the image)."""
+
+    env: EnvConfig
+    crop_px: int
+    crop_m: float
+    crop_z: float
+    channels: Sequence[int]
+    kernels: Sequence[int]
+    stride: int
+    hidden: Sequence[int]
+    dtype: Any = jnp.float32
+
+    def setup(self) -> None:
+        self.convs = [Conv(c, k, self.stride, self.dtype)
+                      for c, k in zip(self.channels, self.kernels, strict=True)]
+        self.mlp = MLPHead(self.hidden, 1, self.dtype)
+
+    def pre(self, h: jax.Array) -> jax.Array:
+        return h
+
+    def post(self, z: jax.Array, a: jax.Array) -> jax.Array:
+        x = glimpse(z, a, self.env, self.crop_px, self.crop_m, self.crop_z).astype(self.dtype)
+        for conv in self.convs:
+            x = nn.relu(conv(x))
+        return self.mlp(x.reshape((*x.shape[:-3], -1)))
+
+    def __call__(self, h: jax.Array, a: jax.Array) -> jax.Array:
+        return self.post(h, a)
+
+
+class MapTrunk(nn.Module):
+    """uint8 [..., S, S, C] -> f32 [..., S', S', channels[-1]]: a fully convolutional trunk
+    (SAME, ReLU), its own stride per layer; S' = S / prod(strides)."""
+
+    channels: Sequence[int]
+    kernels: Sequence[int]
+    strides: Sequence[int]
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = obs.astype(self.dtype) / jnp.asarray(255.0, self.dtype)
+        for c, k, st in zip(self.channels, self.kernels, self.strides, strict=True):
+            x = nn.relu(Conv(c, k, st, self.dtype)(x))
+        return x.astype(jnp.float32)
+
+
+class PatchHead(nn.Module):
+    """Critic head on (feature maps [..., H, W, C] or one [H, W, C], a [..., 3]) -> logit
+    [..., 1]: a patch_px x patch_px patch of the map on the grasp-aligned square (bilinear,
+    map cell j ~ pixel (j + 0.5) * map_stride - 0.5), flatten, FC hidden... with ReLU, linear."""
+
+    env: EnvConfig
+    patch_px: int
+    crop_m: float
+    crop_z: float
+    map_stride: int
+    hidden: Sequence[int]
+    dtype: Any = jnp.float32
+
+    def setup(self) -> None:
+        self.mlp = MLPHead(self.hidden, 1, self.dtype)
+
+    def pre(self, h: jax.Array) -> jax.Array:
+        return h
+
+    def post(self, z: jax.Array, a: jax.Array) -> jax.Array:
+        def one(fm: jax.Array, ai: jax.Array) -> jax.Array:
+            pts = grasp_points(ai, self.env, self.patch_px, self.crop_m)
+            rc = render.image_coords(pts, self.crop_z, self.env.camera)
+            return bilinear(fm, (rc + 0.5) / self.map_stride - 0.5)
+
+        x = _per_action(one, z, a, 3)
+        return self.mlp(x.reshape((*x.shape[:-3], -1)).astype(self.dtype))
+
+    def __call__(self, h: jax.Array, a: jax.Array) -> jax.Array:
+        return self.post(h, a)
 
 
 class FlatTrunk(nn.Module):
@@ -193,21 +368,24 @@ class Networks:
     """The actor and critic as pure functions of (params, inputs).
 
     actor(params, obs[..., *obs_shape]) -> action float32[..., action_dim] in [-1, 1]
-    features(params, obs) -> h float32[..., F]           (critic trunk)
+    features(params, obs) -> h [..., *feature_shape]        (critic trunk, once per state)
     q_logit_from_features(params, h, a) -> float32[...]  (critic head, before the output map)
     q_from_features(params, h, a) -> float32[...]        (probability or value)
     critic(params, obs, a) -> float32[...]
-    head_pre(params, h) -> z [..., H1]; q_from_pre(params, z, a) -> q: the head split at its
-    first layer, q_from_pre(p, head_pre(p, h), a) == q_from_features(p, h, a).
+    head_pre(params, h) -> z; q_from_pre(params, z, a) -> q: the head split where the action
+    enters, q_from_pre(p, head_pre(p, h), a) == q_from_features(p, h, a); one state's z
+    serves K actions a [K, d].
     """
 
     config: NetworkConfig
     obs_shape: tuple[int, ...]
     action_dim: int
     critic_output: str  # "probability" | "value"
-    trunk: nn.Module
+    trunk: nn.Module  # the actor's
     actor_head: nn.Module
-    critic_head: nn.Module
+    critic_trunk: nn.Module
+    critic_head: nn.Module  # with methods pre(h) and post(z, a)
+    feature_ndim: int = 1  # trailing axes of one state's features (1: [F]; 3: image or map)
 
     def init(self, key: chex.PRNGKey) -> tuple[Params, Params]:
         """Fresh (actor_params, critic_params) for one agent."""
@@ -217,10 +395,12 @@ class Networks:
         actor_trunk = self.trunk.init(ka, obs)
         h_actor = self.trunk.apply(actor_trunk, obs)
         actor = {"trunk": actor_trunk, "head": self.actor_head.init(kb, h_actor)}
-        critic_trunk = self.trunk.init(kc, obs)
-        h = self.trunk.apply(critic_trunk, obs)
+        critic_trunk = self.critic_trunk.init(kc, obs)
+        h = self.critic_trunk.apply(critic_trunk, obs)
         a = jnp.zeros((1, self.action_dim), jnp.float32)
-        critic = {"trunk": critic_trunk, "head": self.critic_head.init(kd, h, a)}
+        critic = {"head": self.critic_head.init(kd, h, a)}
+        if jax.tree_util.tree_leaves(critic_trunk):  # the glimpse critic has no trunk
+            critic = {"trunk": critic_trunk, **critic}
         return actor, critic
 
     def check_params(self, params: Params, which: str) -> None:
@@ -232,7 +412,8 @@ class Networks:
                 jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(want), strict=True))
         if not ok:
             raise ValueError(f"{which}: does not match these networks' parameters "
-                             f"(obs {self.obs_shape}, action {self.action_dim})")
+                             f"(obs {self.obs_shape}, action {self.action_dim}, "
+                             f"critic {self.config.critic!r}, actor {self.config.actor!r})")
 
     def actor_preactivation(self, params: Params, obs: jax.Array) -> jax.Array:
         """The actor's output before its tanh, [B, action_dim] (unbounded)."""
@@ -244,10 +425,10 @@ class Networks:
         return jnp.tanh(self.actor_preactivation(params, obs))
 
     def features(self, params: Params, obs: jax.Array) -> jax.Array:
-        return self.trunk.apply(params["trunk"], obs)
+        return self.critic_trunk.apply(params.get("trunk", {}), obs)
 
     def q_logit_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
-        chex.assert_equal(h.shape[:-1], a.shape[:-1])
+        chex.assert_equal(h.shape[:h.ndim - self.feature_ndim], a.shape[:-1])
         return self.critic_head.apply(params["head"], h, a)[..., 0]
 
     def output(self, logit: jax.Array) -> jax.Array:
@@ -261,11 +442,11 @@ class Networks:
         return self.q_from_features(params, self.features(params, obs), a)
 
     def head_pre(self, params: Params, h: jax.Array) -> jax.Array:
-        return self.critic_head.apply(params["head"], h, method=CriticHead.pre)
+        return self.critic_head.apply(params["head"], h, method=type(self.critic_head).pre)
 
     def q_from_pre(self, params: Params, z: jax.Array, a: jax.Array) -> jax.Array:
-        """z [..., H1] broadcasts against a [..., d] (one state's z for K actions)."""
-        logit = self.critic_head.apply(params["head"], z, a, method=CriticHead.post)
+        """z broadcasts against a [..., d] (one state's z for K actions)."""
+        logit = self.critic_head.apply(params["head"], z, a, method=type(self.critic_head).post)
         return self.output(logit[..., 0])
 
 
@@ -276,8 +457,10 @@ def _abstract_params(nets: Networks) -> tuple[Any, Any]:
 
 
 def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: int,
-                  critic_output: str = "probability") -> Networks:
-    """Build the paper's networks for images [S, S, C] (conv trunk) or vectors [D] (no trunk)."""
+                  critic_output: str = "probability", env: EnvConfig | None = None) -> Networks:
+    """Build the actor and critic of `config` for images [S, S, C] or vectors [D] (no trunk;
+    the paper's critic only). The glimpse and fmap critics and the coord actor need `env`
+    (the camera and the action scale) to know where a grasp lies in the image."""
     config.validate()
     if critic_output not in ("probability", "value"):
         raise ValueError(f"critic_output must be 'probability' or 'value', got {critic_output!r}")
@@ -285,19 +468,48 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
         raise ValueError(f"action_dim must be >= 1, got {action_dim}")
     obs_shape = tuple(int(s) for s in obs_shape)
     dtype = jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32
+    needs_view = config.critic != "paper" or config.actor != "paper"
+    if needs_view and len(obs_shape) != 3:
+        raise ValueError(f"net.critic {config.critic!r} / net.actor {config.actor!r} look at "
+                         f"an image; obs_shape {obs_shape} is not [S, S, C] (use 'paper')")
+    if needs_view:
+        if env is None:
+            raise ValueError(f"net.critic {config.critic!r} / net.actor {config.actor!r} need "
+                             "the env config (camera and action scale): pass env=")
+        if env.camera.image_size != obs_shape[0]:
+            raise ValueError(f"env.camera.image_size {env.camera.image_size} != obs_shape "
+                             f"{obs_shape}")
+        if config.crop_z >= env.camera.height:
+            raise ValueError(f"net.crop_z: must lie below the camera ({env.camera.height} m), "
+                             f"got {config.crop_z}")
     if len(obs_shape) == 3:
         trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                                     config.conv_grad)
+                                     config.conv_grad,
+                                     env if config.actor == "coord" else None)
+        paper_trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride,
+                                           dtype, config.conv_grad)
     elif len(obs_shape) == 1:
-        trunk = FlatTrunk()
+        trunk = paper_trunk = FlatTrunk()
     else:
         raise ValueError(f"obs_shape must be [S, S, C] or [D], got {obs_shape}")
+    actor_head = MLPHead(config.hidden, action_dim, dtype)
+    common = dict(config=config, obs_shape=obs_shape, action_dim=action_dim,
+                  critic_output=critic_output, trunk=trunk, actor_head=actor_head)
+    if config.critic == "glimpse":
+        head = GlimpseHead(env, config.crop_px, config.crop_m, config.crop_z,
+                           tuple(config.channels), tuple(config.kernels), config.stride,
+                           tuple(config.hidden), dtype)
+        return Networks(**common, critic_trunk=ImageInput(), critic_head=head, feature_ndim=3)
+    if config.critic == "fmap":
+        map_trunk = MapTrunk(tuple(config.channels), tuple(config.kernels),
+                             tuple(config.fmap_strides), dtype)
+        head = PatchHead(env, config.patch_px, config.crop_m, config.crop_z,
+                         math.prod(config.fmap_strides), tuple(config.hidden), dtype)
+        return Networks(**common, critic_trunk=map_trunk, critic_head=head, feature_ndim=3)
     example = jnp.zeros((1, *obs_shape), jnp.uint8 if len(obs_shape) == 3 else jnp.float32)
-    feature_dim = int(jax.eval_shape(lambda: trunk.init_with_output(
+    feature_dim = int(jax.eval_shape(lambda: paper_trunk.init_with_output(
         jax.random.PRNGKey(0), example)[0]).shape[-1])
-    return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
-                    critic_output=critic_output, trunk=trunk,
-                    actor_head=MLPHead(config.hidden, action_dim, dtype),
+    return Networks(**common, critic_trunk=paper_trunk,
                     critic_head=CriticHead(tuple(config.hidden), feature_dim, action_dim, dtype))
 
 

@@ -28,6 +28,7 @@ import optax
 
 from wce_mjx import cli
 from wce_mjx.config import ConfigError, EnvConfig, NetworkConfig
+from wce_mjx.evaluate import roc_auc, uniform_grasps
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,32 +70,6 @@ class ProbeConfig:
         self.net.validate()
 
 
-def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
-    """Area under the ROC curve (ties count half); nan when one class is absent."""
-    score, label = np.asarray(score, np.float64), np.asarray(label) > 0.5
-    pos, neg = int(label.sum()), int((~label).sum())
-    if pos == 0 or neg == 0:
-        return float("nan")
-    _, tie, count = np.unique(score, return_inverse=True, return_counts=True)
-    ranks = (np.cumsum(count) - (count - 1) / 2)[tie]  # 1-based ranks, averaged over ties
-    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
-
-
-def collect(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarray]:
-    """n uniform random grasps: obs uint8 [n, S, S, 4], action [n, 3], reward [n] (host)."""
-    @jax.jit
-    def one(k):
-        k_reset, k_act, k_step = jax.random.split(k, 3)
-        carry = task.reset(k_reset, batch)
-        obs = task.observe(carry)
-        a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
-        return task.step(carry, obs, a, k_step)[1]
-
-    parts = [jax.device_get(one(k)) for k in jax.random.split(key, -(-n // batch))]
-    cat = lambda f: np.concatenate([getattr(p, f) for p in parts])[:n]  # noqa: E731
-    return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
-
-
 def critic_q(nets: Any, critic: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
     """The critic's success probability of grasps: obs [n, S, S, 4], action [n, 3] -> [n]."""
     return nets.output(nets.q_logit_from_features(critic, nets.features(critic, obs), action))
@@ -129,11 +104,12 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
 
     cfg.validate()
     task = GraspTask(GraspEnv(cfg.env))
-    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
+    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output,
+                         cfg.env)
     k_data, k_held, k_init, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 4)
     t0 = time.time()
-    train = collect(task, k_data, cfg.grasps, min(cfg.collect_batch, cfg.grasps))
-    held = collect(task, k_held, cfg.heldout, min(cfg.collect_batch, cfg.heldout))
+    train = uniform_grasps(task, k_data, cfg.grasps, min(cfg.collect_batch, cfg.grasps))
+    held = uniform_grasps(task, k_held, cfg.heldout, min(cfg.collect_batch, cfg.heldout))
     collect_s = time.time() - t0
     _, critic = nets.init(k_init)
     tx = adam_l2(cfg.lr, cfg.l2)

@@ -46,6 +46,8 @@ box arrays (see bench/camera.py for throughput). All float32.
 from __future__ import annotations
 
 import functools
+import math
+from typing import Any
 
 import chex
 import jax
@@ -112,16 +114,27 @@ def project(points: np.ndarray, cam: CameraConfig = DEFAULT_CAMERA) -> np.ndarra
     p = np.asarray(points, np.float64)
     if p.shape[-1:] != (3,):
         raise ValueError(f"points: last axis must be 3, got shape {p.shape}")
-    s = cam.image_size
-    t = np.tan(np.deg2rad(cam.fovy_deg) / 2.0)
-    dz = cam.height - p[..., 2]
-    if np.any(dz <= 0):
+    if np.any(p[..., 2] >= cam.height):
         raise ValueError("points: every point must lie below the camera (z < cam.height)")
-    x = p[..., 0] / dz / t
-    y = p[..., 1] / dz / t
-    col = s * (x + 1.0) / 2.0 - 0.5
-    row = s * (1.0 - y) / 2.0 - 0.5
-    return np.stack([row, col], axis=-1)
+    return _pixel_coords(p[..., 0], p[..., 1], cam.height - p[..., 2], cam, np)
+
+
+def _pixel_coords(x: Any, y: Any, dz: Any, cam: CameraConfig, xp: Any) -> Any:
+    """(row, col) [..., 2] of points (x, y) m at depth dz m below the camera; xp: np or jnp."""
+    s = cam.image_size
+    t = math.tan(math.radians(cam.fovy_deg) / 2.0)
+    col = s * (x / dz / t + 1.0) / 2.0 - 0.5
+    row = s * (1.0 - y / dz / t) / 2.0 - 0.5
+    return xp.stack([row, col], axis=-1)
+
+
+def image_coords(xy: jax.Array, z: float, cam: CameraConfig = DEFAULT_CAMERA) -> jax.Array:
+    """`project` in JAX for points (x, y) f32[..., 2] (m) on the plane at height z (m):
+    (row, col) f32[..., 2] (traceable and differentiable in xy)."""
+    if not 0 <= z < cam.height:
+        raise ValueError(f"z: must lie in [0, cam.height = {cam.height}) m, got {z}")
+    xy = jnp.asarray(xy, jnp.float32)
+    return _pixel_coords(xy[..., 0], xy[..., 1], cam.height - z, cam, jnp)
 
 
 def _check_shape(name: str, x: jax.Array, shape: tuple[int, ...]) -> None:

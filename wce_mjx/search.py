@@ -327,8 +327,8 @@ def critic_search(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
         return _vmapped(lambda z, a: post(z, a), pre(h), init_mean, key, config)
 
     def q_fn(h_b: jax.Array, a: jax.Array) -> jax.Array:
-        return networks.q_from_features(critic_params, jnp.broadcast_to(h_b, (a.shape[0],
-                                                                            h_b.shape[-1])), a)
+        return networks.q_from_features(critic_params,
+                                        jnp.broadcast_to(h_b, (a.shape[0], *h_b.shape)), a)
 
     return _vmapped(q_fn, h, init_mean, key, config)
 

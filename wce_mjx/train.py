@@ -45,11 +45,12 @@ RUNS = ROOT / "experiments" / "runs"
 
 def _smoke() -> TrainConfig:
     """Small images and batches: the whole pipeline on a laptop CPU in a few minutes."""
-    from wce_mjx.config import CameraConfig
+    from wce_mjx.config import CameraConfig, NetworkConfig
 
     return TrainConfig(
         preset="smoke", seeds=1, chunk=32, checkpoint_every=64, eval_every=64, eval_episodes=1,
         env=EnvConfig(camera=CameraConfig(image_size=32)),
+        net=NetworkConfig(crop_px=12),  # the 32 px image's own resolution over 24 cm
         ddpg=DDPGConfig(iterations=128, batch_size=32, buffer_size=128, prefill=32, num_envs=8,
                         per_beta_iters=64, eps_iters=64, sigma_iters=64),
         sl=SLConfig(iterations=64, batch_size=32))
@@ -116,7 +117,8 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     cfg.validate()
     env = GraspEnv(cfg.env)
     task = GraspTask(env)
-    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output)
+    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output,
+                         cfg.env)
     trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
     rounds = cfg.chunk // cfg.ddpg.num_envs
     seeds = functools.partial(over_seeds, seeds=cfg.phase_seeds("sl"), seed_vmap=cfg.seed_vmap)
@@ -134,26 +136,47 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
 
 
 PROGRESS_PLACEMENT_SEED = 31_337  # held-out placements for progress evaluation
+PROGRESS_AUC_SEED = 31_338  # uniform random grasps at other held-out placements
 
 
 def progress_evaluator(cfg: TrainConfig, env: Any, nets: Any
                        ) -> Callable[[Any], dict[str, np.ndarray]]:
-    """state -> {'actor_success', 'wce_success'} [S] on held-out placements of the training
-    blocks (a placement seed that neither training nor `wce_mjx.evaluate` uses)."""
-    from wce_mjx import blocks, evaluate
+    """state -> per-seed [S] rates on held-out placements (a placement seed that neither
+    training nor `wce_mjx.evaluate` uses): 'actor_success' and 'wce_success' (DDPG-WCE) on the
+    training blocks, 'test_actor_success' and 'test_wce_success' on the test blocks, and with
+    eval_auc_grasps > 0 'critic_auc', the critic's ROC AUC on that many uniform random grasps
+    of the training blocks (does it rank grasps it was not steered towards?)."""
+    from wce_mjx import evaluate
     from wce_mjx.config import EvalConfig
+    from wce_mjx.tasks import GraspTask
 
     ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
     ev = evaluate.Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
+    q_of = jax.jit(jax.vmap(nets.critic, in_axes=(0, None, None)))  # [S, n]
     cache: dict[str, Any] = {}
 
     def progress(state: Any) -> dict[str, np.ndarray]:
         if "episodes" not in cache:  # rendered on first use, not when the run is built
-            cache["episodes"] = evaluate.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+            cache["episodes"] = evaluate.make_episodes(env, ecfg)  # all 18 blocks
+            if cfg.eval_auc_grasps:
+                cache["grasps"] = evaluate.uniform_grasps(
+                    GraspTask(env), jax.random.PRNGKey(PROGRESS_AUC_SEED), cfg.eval_auc_grasps,
+                    min(cfg.eval_auc_grasps, 1024))
         episodes = cache["episodes"]
+        test = evaluate.split_mask(episodes.block_ids, "test")
         ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
-        return {f"{name}_success": ev.outcomes(ev.actions(a, episodes), episodes).mean(axis=1)
-                for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE"))}
+        out = {}
+        for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE")):
+            r = ev.outcomes(ev.actions(a, episodes), episodes)  # [S, E]
+            out[f"{name}_success"] = r[:, ~test].mean(axis=1)
+            out[f"test_{name}_success"] = r[:, test].mean(axis=1)
+        if cfg.eval_auc_grasps:
+            g = cache["grasps"]
+            q = evaluate.chunked(lambda o, a: q_of(state.agent.critic, o, a).T,
+                                 len(g["reward"]), 256, g["obs"], g["action"])  # [n, S]
+            out["critic_auc"] = np.array([evaluate.roc_auc(qs, g["reward"])
+                                          for qs in np.asarray(q).T])
+        return out
 
     return progress
 

@@ -66,7 +66,8 @@ def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
     # --- SL: chunk vs one iteration vs its pieces
     env = GraspEnv(base.env)
     task = GraspTask(env)
-    nets = make_networks(base.net, task.obs_shape, task.action_dim, task.critic_output)
+    nets = make_networks(base.net, task.obs_shape, task.action_dim, task.critic_output,
+                         base.env)
     slt = sl.make_sl_trainer(base.sl, nets, env)
     state = jax.jit(slt.init)(jax.random.PRNGKey(0))
     chunk = jax.jit(lambda s: slt.chunk(s, base.chunk)[0])

@@ -75,7 +75,7 @@ def eval_rate(devices: int, episodes: int, quick: bool) -> tuple[float, float]:
 
     size = 32 if quick else 128
     env = GraspEnv(EnvConfig(camera=CameraConfig(image_size=size)))
-    nets = make_networks(NetworkConfig(), (size, size, 4), 3)
+    nets = make_networks(NetworkConfig(), (size, size, 4), 3, env=env.config)
     actor, critic = jax.vmap(nets.init)(jax.random.split(jax.random.PRNGKey(0), 1))
     params = {"actor": actor, "critic": critic}
     cfg = EvalConfig(episodes=episodes)

@@ -68,7 +68,7 @@ def _pieces(cfg: TrainConfig) -> tuple[Any, Any, Any]:
     from wce_mjx.tasks import GraspTask
 
     task = GraspTask(GraspEnv(cfg.env))
-    nets = make_networks(cfg.net, task.obs_shape, 3)
+    nets = make_networks(cfg.net, task.obs_shape, 3, env=cfg.env)
     return task, nets, ddpg.make_trainer(cfg.ddpg, nets, task)
 
 
