@@ -1,0 +1,146 @@
+"""The CPU learning check: does DDPG learn to grasp at the paper's workspace? (no GPU needed)
+
+Each arm is the paper's experiment scaled down to 2 CPU cores (about 7 minutes of training):
+the 30 x 30 cm workspace, 32 x 32 RGB-D images at a 24 degree field of view (the workspace
+fills the image as at 128 px and 40 degrees), batch 32, replay 1,024 prefilled with 512,
+32 worlds, eps / sigma / beta schedules over 1,280 iterations, 3,200 iterations. It runs the
+project's own commands:
+
+  python -m wce_mjx.train     (the arm's flags; progress evaluations every 1,600 iterations
+                               on held-out placements, with the critic's ROC AUC on 1,000
+                               uniform random grasps of the training blocks)
+  python -m wce_mjx.evaluate  (DDPG, CE = the critic alone, DDPG-WCE; 20 episodes per block
+                               on Table I's placements: 140 training, 220 test episodes)
+
+and writes learning_check.{md,json} under --out: per arm the critic's AUC, the success of
+the actor, of the critic alone and of DDPG-WCE on training and test blocks, the collected-
+grasp success of the last 1,600 iterations and the training wall-clock.
+
+    python experiments/learning_check.py                        # the default critic, seed 0
+    python experiments/learning_check.py --arms glimpse,paper   # beside the paper's critic
+    python experiments/learning_check.py --arms glimpse --seeds 0,1
+
+Arms (--arms, comma-separated): see ARMS below. A finished arm is not run again unless
+--force; its run folder is experiments/runs/check-<arm>-s<seed>.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+# the scaled-down paper run: what every arm shares
+SMALL = ["--preset", "smoke", "--train_sl", "false", "--env.camera.fovy_deg", "24",
+         "--ddpg.batch_size", "32", "--ddpg.buffer_size", "1024", "--ddpg.prefill", "512",
+         "--ddpg.num_envs", "32", "--ddpg.per_beta_iters", "1280", "--ddpg.eps_iters", "1280",
+         "--ddpg.sigma_iters", "1280", "--chunk", "320", "--checkpoint_every", "1600",
+         "--sl.iterations", "320", "--eval_episodes", "20", "--eval_auc_grasps", "1000"]
+ARMS: dict[str, list[str]] = {  # arm -> its own flags (16 samples over 24 cm: the image's own
+    "glimpse": ["--net.critic", "glimpse", "--net.crop_px", "16"],  # resolution at 32 px)
+    "paper": ["--net.critic", "paper"],
+    "glimpse-coord": ["--net.critic", "glimpse", "--net.crop_px", "16", "--net.actor", "coord"],
+    "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7"],
+    "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9"],
+}
+APPROACHES = ("DDPG", "CE", "DDPG-WCE")
+
+
+def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dict[str, Any]:
+    """Train and evaluate one arm (or read its finished result) -> its table row."""
+    name = f"check-{arm}-s{seed}"
+    res = out / name
+    row_path = res / "row.json"
+    if row_path.exists() and not force:
+        print(f"== {name}: done before ({row_path})", flush=True)
+        return json.loads(row_path.read_text())
+    py = sys.executable
+    run_dir = ROOT / "experiments" / "runs" / name
+    shutil.rmtree(run_dir, ignore_errors=True)  # this script's own run folder: start afresh
+    t0 = time.time()
+    subprocess.run([py, "-m", "wce_mjx.train", *SMALL, *ARMS[arm], "--seed", str(seed),
+                    "--ddpg.iterations", str(iterations), "--eval_every", str(iterations // 2),
+                    "--run_name", name], check=True, cwd=ROOT)
+    train_s = time.time() - t0
+    subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
+                    "--approaches", ",".join(APPROACHES), "--out", str(res)], check=True,
+                   cwd=ROOT)
+    recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    evals = [r for r in recs if r["phase"] == "eval"]
+    last = [r for r in recs if r["phase"] == "ddpg" and r["iteration"] > iterations // 2]
+    table = json.loads((res / "table1.json").read_text())
+    row = {"arm": arm, "seed": seed, "iterations": iterations, "flags": ARMS[arm],
+           "critic_auc": evals[-1].get("critic_auc"), "progress_evals": evals,
+           "collected_success_2nd_half": sum(r["explore_reward"] for r in last) / len(last),
+           "train_wall_s": train_s}
+    for a in APPROACHES:
+        for split in ("train", "test"):
+            row[f"{a}_{split}"] = table["summary"][a][split]["rate"]
+    res.mkdir(parents=True, exist_ok=True)
+    row_path.write_text(json.dumps(row, indent=1))
+    return row
+
+
+def markdown(rows: list[dict[str, Any]], card: str) -> str:
+    pct = lambda v: f"{100 * v:.1f}%"  # noqa: E731
+    lines = ["# CPU learning check", "",
+             f"Machine: {card}. The paper's workspace scaled down (experiments/learning_check.py "
+             "says how); 20 episodes per block of Table I's placements (140 training, 220 test "
+             "episodes; a 95% interval is about +-8 points at 50%). Critic AUC: held-out ROC "
+             "AUC on 1,000 uniform random grasps of the training blocks (0.5 = chance). CE is "
+             "the critic alone (search from the middle of the box).", "",
+             "| arm | seed | iterations | critic AUC | DDPG train / test | CE train / test | "
+             "DDPG-WCE train / test | collected success, 2nd half | train wall-clock |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        auc = "-" if r["critic_auc"] is None else f"{r['critic_auc']:.3f}"
+        lines.append(
+            f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | "
+            + " | ".join(f"{pct(r[f'{a}_train'])} / {pct(r[f'{a}_test'])}" for a in APPROACHES)
+            + f" | {pct(r['collected_success_2nd_half'])} | {r['train_wall_s']:.0f} s |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                epilog="Arms: " + "; ".join(f"{k}: {' '.join(v)}"
+                                                            for k, v in ARMS.items()))
+    p.add_argument("--arms", default="glimpse", help="comma-separated arms (default glimpse)")
+    p.add_argument("--seeds", default="0", help="comma-separated training seeds")
+    p.add_argument("--iterations", type=int, default=3200,
+                   help="DDPG iterations per arm (a multiple of 640)")
+    p.add_argument("--out", default=str(ROOT / "experiments" / "results" / "learning-check"))
+    p.add_argument("--force", action="store_true", help="rerun arms that finished before")
+    args = p.parse_args(argv)
+    arms = [a for a in args.arms.split(",") if a]
+    bad = [a for a in arms if a not in ARMS]
+    if bad:
+        p.error(f"--arms: unknown {bad}; known: {', '.join(ARMS)}")
+    if args.iterations <= 0 or args.iterations % 640:
+        p.error(f"--iterations: must be a positive multiple of 640, got {args.iterations}")
+    seeds = [int(s) for s in args.seeds.split(",") if s]
+    out = Path(args.out)
+    rows = []
+    for arm in arms:
+        for seed in seeds:
+            rows.append(run_arm(arm, seed, args.iterations, out, args.force))
+            # the table so far, after every arm (a run cut short keeps what it did)
+            every = sorted((json.loads(f.read_text()) for f in out.glob("*/row.json")),
+                           key=lambda r: (r["arm"], r["seed"], r["iterations"]))
+            card = f"CPU {platform.machine()} x{os.cpu_count()} cores"
+            (out / "learning_check.md").write_text(markdown(every, card))
+            (out / "learning_check.json").write_text(json.dumps(every, indent=1))
+    print((out / "learning_check.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
