@@ -12,7 +12,8 @@ from wce_mjx.config import ConfigError, DDPGConfig, NetworkConfig
 from wce_mjx.networks import make_networks
 from wce_mjx.replay import Transition
 
-TINY = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 16))
+# the paper's critic: these tests are about DDPG, on a toy image task with no camera
+TINY = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 16), critic="paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,7 +271,8 @@ def test_pendulum_v1_gymnax():
     cfg = DDPGConfig(iterations=6000, batch_size=128, buffer_size=50_000, prefill=1000,
                      num_envs=8, per_beta_iters=5000, eps_start=1.0, eps_end=1.0, eps_iters=5000,
                      sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0)
-    nets = make_networks(NetworkConfig(hidden=(256, 256)), task.obs_shape, 1, "value")
+    nets = make_networks(NetworkConfig(hidden=(256, 256), critic="paper"), task.obs_shape, 1,
+                         "value")
     tr = ddpg.make_trainer(cfg, nets, task)
     state = jax.jit(tr.init)(jax.random.PRNGKey(0))
     state, _ = jax.jit(lambda s: tr.chunk(s, cfg.iterations // cfg.num_envs))(state)

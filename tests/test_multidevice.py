@@ -84,7 +84,8 @@ def test_run_phase_with_mesh_checkpoints_and_resumes(tmp_path):
 def test_sharded_search_equals_one_device():
     from wce_mjx import search
 
-    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8)),
+    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8),
+                                       critic="paper"),
                          (16, 16, 4), 3)
     _, critic = nets.init(jax.random.PRNGKey(0))
     obs = jax.random.randint(jax.random.PRNGKey(1), (8, 16, 16, 4), 0, 256).astype(jnp.uint8)
@@ -106,7 +107,8 @@ def test_sharded_evaluation_equals_one_device():
     from wce_mjx.env import GraspEnv
 
     env = GraspEnv(EnvConfig(camera=CameraConfig(image_size=16)))
-    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8)),
+    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8),
+                                       critic="paper"),
                          (16, 16, 4), 3)
     actor, critic = jax.vmap(nets.init)(jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)]))
     params = {"actor": actor, "critic": critic, "sl": actor}

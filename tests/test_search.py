@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from wce_mjx import search as S
-from wce_mjx.config import ConfigError, NetworkConfig, SearchConfig
+from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, NetworkConfig, SearchConfig
 from wce_mjx.networks import make_networks
 
 # ----------------------------------------------------------------------------- helpers
@@ -306,9 +306,13 @@ def test_fig2_toy():
 OBS = (16, 16, 4)
 
 
-@pytest.fixture(scope="module")
-def tiny():
-    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8)), OBS, 3)
+ENV16 = EnvConfig(camera=CameraConfig(image_size=16))
+
+
+def _tiny(critic: str):
+    cfg = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8), critic=critic,
+                        crop_px=8, fmap_strides=(1, 2), patch_px=3)
+    nets = make_networks(cfg, OBS, 3, env=ENV16)
     actor, critic = jax.jit(nets.init)(jax.random.key(0))
     obs = np.random.default_rng(1).integers(0, 256, (5, *OBS)).astype(np.uint8)
     init = jax.jit(nets.actor)(actor, obs)
@@ -316,15 +320,22 @@ def tiny():
 
 
 @pytest.fixture(scope="module")
-def critic_fn(tiny):
-    return jax.jit(tiny[0].critic)
+def tiny():
+    return _tiny("paper")
+
+
+@pytest.fixture(scope="module", params=["paper", "glimpse", "fmap"])
+def any_critic(request):
+    return _tiny(request.param)
 
 
 @pytest.mark.parametrize("dtype,atol", [("float32", 1e-6), ("bfloat16", 2e-3)])
-def test_head_split_equals_head(tiny, dtype, atol):
-    """post(pre(h), a) == q_from_features(h, a); bfloat16 compute differs by rounding only."""
-    nets, critic, obs, _ = tiny
-    nets = make_networks(dataclasses.replace(nets.config, compute_dtype=dtype), OBS, 3)
+def test_head_split_equals_head(any_critic, dtype, atol):
+    """post(pre(h), a) == q_from_features(h, a) for every critic; bfloat16 compute differs by
+    rounding only."""
+    nets, critic, obs, _ = any_critic
+    nets = make_networks(dataclasses.replace(nets.config, compute_dtype=dtype), OBS, 3,
+                         env=ENV16)
     a = np.random.default_rng(2).uniform(-1, 1, (5, 3)).astype(np.float32)
 
     @jax.jit
@@ -339,9 +350,11 @@ def test_head_split_equals_head(tiny, dtype, atol):
 
 
 @pytest.mark.parametrize("name", ["DDPG-WCE", "w/o record_best"])
-def test_network_path_equals_full_critic_per_sample(tiny, critic_fn, name):
-    """Trunk once per state + head per sample == the whole critic on every sample."""
-    nets, critic, obs, init = tiny
+def test_network_path_equals_full_critic_per_sample(any_critic, name):
+    """Trunk once per state + head per sample == the whole critic on every sample, for every
+    critic (the glimpse critic's trunk is the image itself)."""
+    nets, critic, obs, init = any_critic
+    critic_fn = jax.jit(nets.critic)
     cfg = S.PRESETS[name]
     key = jax.random.key(4)
     a_n, q_n = S.search_critic_naive(nets, critic, obs, init, key, cfg, chunk=2)

@@ -70,7 +70,7 @@ def test_sl_trainer_lowers_its_loss():
 
     env = GraspEnv(EnvConfig(camera=CameraConfig(image_size=16)))
     nets = make_networks(NetworkConfig(channels=(8, 8), kernels=(3, 3), hidden=(32,)),
-                         (16, 16, 4), 3)
+                         (16, 16, 4), 3, env=env.config)
     tr = sl.make_sl_trainer(SLConfig(iterations=64, batch_size=32, lr=3e-3), nets, env)
     state = tr.init(jax.random.PRNGKey(0))
     run = jax.jit(lambda s: tr.chunk(s, 40))
