@@ -143,9 +143,22 @@ def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
     return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
+CPU_GRASP_BATCH = 256
+
+
+def grasp_batch(n: int) -> int:
+    """How many worlds one compiled grasp call may simulate: n, or on a CPU backend at most
+    CPU_GRASP_BATCH. On 2 CPU cores (jax 0.10.2) a vmapped grasp of 360 or 1,000 worlds hung
+    (every thread waiting, load 0) where 256 and 300 ran; outcomes do not depend on the
+    batch, so a CPU simply grasps in smaller pieces."""
+    return n if jax.default_backend() != "cpu" else min(n, CPU_GRASP_BATCH)
+
+
 def uniform_grasps(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarray]:
     """n uniform random grasps of the task's blocks at random placements: obs uint8
-    [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time."""
+    [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time
+    (at most `grasp_batch` allows)."""
+    batch = grasp_batch(batch)
     @jax.jit
     def one(k):
         k_reset, k_act, k_step = jax.random.split(k, 3)
@@ -202,7 +215,7 @@ class Evaluator:
         states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
             (s * e, *x.shape[1:])), episodes.states)
         flat = actions.reshape(s * e, 3)
-        reward, _ = chunked(self._grasp, s * e, self.cfg.grasp_chunk, states, flat,
+        reward, _ = chunked(self._grasp, s * e, grasp_batch(self.cfg.grasp_chunk), states, flat,
                              mesh=self.mesh)
         return np.asarray(reward).reshape(s, e)
 

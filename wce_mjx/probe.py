@@ -45,8 +45,7 @@ class ProbeConfig:
     # share of each minibatch drawn from the successful grasps (0 = uniform minibatches, the
     # data as it comes; 0.5 = half successes): does the critic fail for want of positives?
     positive_share: float = 0.0
-    # worlds simulated at once; on the 2-core CPU a batch of 1,000 hung this session (every
-    # thread in a futex wait, load 0; not investigated) while 250 worked: use ~250 there
+    # worlds simulated at once (on a CPU at most evaluate.CPU_GRASP_BATCH: larger batches hung)
     collect_batch: int = 2_048
     seed: int = 0
     env: EnvConfig = EnvConfig()

@@ -159,11 +159,9 @@ def progress_evaluator(cfg: TrainConfig, env: Any, nets: Any
         if "episodes" not in cache:  # rendered on first use, not when the run is built
             cache["episodes"] = evaluate.make_episodes(env, ecfg)  # all 18 blocks
             if cfg.eval_auc_grasps:
-                # 256 worlds at a time: on 2 CPU cores a batch of 1,000 grasps hung (every
-                # thread waiting, load 0; seen twice, not investigated) where 250 ran
                 cache["grasps"] = evaluate.uniform_grasps(
                     GraspTask(env), jax.random.PRNGKey(PROGRESS_AUC_SEED), cfg.eval_auc_grasps,
-                    min(cfg.eval_auc_grasps, 256))
+                    min(cfg.eval_auc_grasps, 1024))
         episodes = cache["episodes"]
         test = evaluate.split_mask(episodes.block_ids, "test")
         ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
