@@ -48,6 +48,8 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags (16 samples over 24 cm: t
     "glimpse": ["--net.critic", "glimpse", "--net.crop_px", "16"],  # resolution at 32 px)
     "paper": ["--net.critic", "paper"],
     "glimpse-coord": ["--net.critic", "glimpse", "--net.crop_px", "16", "--net.actor", "coord"],
+    "glimpse-logit": ["--net.critic", "glimpse", "--net.crop_px", "16",
+                      "--ddpg.actor_objective", "logit"],
     "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7"],
     "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9"],
 }
@@ -83,7 +85,7 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
            "train_wall_s": train_s}
     for a in APPROACHES:
         for split in ("train", "test"):
-            row[f"{a}_{split}"] = table["summary"][a][split]["rate"]
+            row[f"{a}_{split}"] = table["splits"][split][a]["rate"]
     res.mkdir(parents=True, exist_ok=True)
     row_path.write_text(json.dumps(row, indent=1))
     return row

@@ -157,6 +157,21 @@ def _main_error(capsys, argv):
 def test_bad_input_rejected_before_compile(capsys, argv, needle):
     err = _main_error(capsys, argv)
     assert needle in err, err
+    # the error and a pointer to --help, not the ~60-line usage of every generated flag
+    assert len(err.strip().splitlines()) <= 2 and "--help" in err, err
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--net.critic", "crop"], "net.critic"),
+    (["--net.actor", "big"], "net.actor"),
+    (["--net.crop_px", "1"], "net.crop_px"),
+    (["--net.crop_z", "1.5"], "net.crop_z"),
+    (["--net.critic", "fmap", "--net.fmap_strides", "1,2"], "net.fmap_strides"),
+    (["--eval_auc_grasps", "-1"], "eval_auc_grasps"),
+])
+def test_bad_network_flags_rejected_before_compile(capsys, argv, needle):
+    err = _main_error(capsys, argv)
+    assert needle in err, err
 
 
 def test_resume_rejects_overrides_and_corrupt_checkpoints(finished_run, tmp_path, capsys):

@@ -11,7 +11,6 @@ without record_best (return the last elite mean). Success per block on the train
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import blocks, evaluate
+from wce_mjx import blocks, cli, evaluate
 
 VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
 LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}
@@ -72,7 +71,7 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m wce_mjx.ablate",
         description="Ablate WCE's enhancements on every block (paper Figs. 4, 5): WCE, CE, "
                     "w/o actor_init, w/o weighted_statistic, w/o record_best.")

@@ -17,6 +17,16 @@ from typing import Any
 from wce_mjx.config import ConfigError
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse.ArgumentParser whose errors print the message and a pointer to --help, not
+    the whole usage first (the generated flags make that ~60 lines before the one that
+    matters)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n(run `{self.prog} --help` for every "
+                     f"flag and its default)\n")
+
+
 def _fields(cls: type, prefix: str = "") -> Iterator[tuple[str, type, Any]]:
     """(dotted name, type, default) of every leaf field of a dataclass, depth first."""
     hints = typing.get_type_hints(cls)

@@ -32,7 +32,6 @@ must match, or the command stops before computing anything.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -42,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import evaluate
+from wce_mjx import cli, evaluate
 
 RUNS = evaluate.ROOT / "experiments" / "runs"
 PAIRED = ("DDPG-WCE", "DDPG")  # approaches of each run tested against the reference's WCE
@@ -401,7 +400,7 @@ def _pairs(items: list[str], what: str) -> list[tuple[str, Path]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m wce_mjx.compare",
         description="Compare evaluated runs (e.g. the search_in_training modes) against a "
                     "reference run on the same evaluation episodes: success per run and "

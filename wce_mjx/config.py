@@ -329,6 +329,8 @@ class TrainConfig:
         p = (prefix + ".") if prefix else ""
         self.env.validate(f"{p}env")
         self.net.validate(f"{p}net")
+        _check(self.net.crop_z < self.env.camera.height, f"{p}net.crop_z",
+               f"must lie below the camera ({self.env.camera.height} m), got {self.net.crop_z}")
         self.ddpg.validate(f"{p}ddpg")
         self.sl.validate(f"{p}sl")
         _check(self.seeds >= 1, f"{p}seeds", f"must be >= 1, got {self.seeds}")

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks
+from wce_mjx import blocks, cli
 from wce_mjx.config import CameraConfig, EnvConfig
 
 OUT = Path(__file__).resolve().parents[1] / "experiments" / "results" / "demo"
@@ -111,7 +111,7 @@ def world_demo(out: Path, image_size: int = 128) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m wce_mjx.demo", description=__doc__,
+    parser = cli.ArgumentParser(prog="python -m wce_mjx.demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--world-only", action="store_true", help="only step 1 (the world)")
     parser.add_argument("--out", default=str(OUT), help="folder for step 1's files")

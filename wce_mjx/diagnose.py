@@ -19,7 +19,6 @@ Writes diagnose.json and diagnose.md into --out (default experiments/results/<ru
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -30,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, evaluate
+from wce_mjx import blocks, cli, evaluate
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.ddpg import saturated_share
 
@@ -129,7 +128,7 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m wce_mjx.diagnose",
         description="What a trained run's actor and critic do on placements of the training "
                     "blocks (saturation, Q levels, whether the critic's ranking finds the "

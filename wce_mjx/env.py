@@ -53,8 +53,10 @@ same gripper joints (x, y, z, yaw, left finger, right finger).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
+import io
 import math
 from typing import Any
 
@@ -64,7 +66,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+with contextlib.redirect_stdout(io.StringIO()):  # mujoco-mjx prints "Failed to import warp"
+    from mujoco import mjx  # twice on import; the JAX implementation used here needs no warp
 
 from wce_mjx import blocks, render
 from wce_mjx.config import ConfigError, EnvConfig

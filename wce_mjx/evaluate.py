@@ -409,7 +409,7 @@ def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m wce_mjx.evaluate",
         description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on all 18 "
                     "blocks (Table I); writes experiments/results/<run>/table1.{md,json}, "

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -19,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks
+from wce_mjx import blocks, cli
 
 
 def _plt():
@@ -141,7 +140,7 @@ def training_curves(run_dir: Path, path: Path) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     from wce_mjx import evaluate, train
 
-    parser = argparse.ArgumentParser(prog="python -m wce_mjx.figures",
+    parser = cli.ArgumentParser(prog="python -m wce_mjx.figures",
                                      description="Draw Figs. 1, 2 and the training curves of a "
                                                  "run into experiments/results/<run>/.")
     parser.add_argument("--run", default="latest",

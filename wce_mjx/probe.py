@@ -13,7 +13,6 @@ Writes probe.json (and prints a table) into --out.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -172,7 +171,7 @@ def markdown(rep: dict[str, Any], meta: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     from wce_mjx.bench.report import provenance
 
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m wce_mjx.probe",
         description="Train the paper's critic alone on uniform random grasps of the training "
                     "blocks and score it on held-out random grasps (ROC AUC, log loss): can it "

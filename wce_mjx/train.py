@@ -492,7 +492,7 @@ def export_params(run_dir: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m wce_mjx.train",
         description="Train DDPG (all seeds in one compiled program) and the SL baseline on the "
                     "grasping world. Any config field can be overridden, e.g. "

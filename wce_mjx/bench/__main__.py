@@ -20,6 +20,7 @@ import time
 import traceback
 from pathlib import Path
 
+from wce_mjx import cli
 from wce_mjx.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
@@ -28,7 +29,7 @@ EXTRA = ("scaling", "overhead", "profile")
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m wce_mjx.bench", description=__doc__,
+    parser = cli.ArgumentParser(prog="python -m wce_mjx.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("names", nargs="*", choices=[*NAMES, *EXTRA, []], default=[],
                         help=f"benchmarks to run (default: {', '.join(NAMES)}; also "
