@@ -106,3 +106,11 @@ def test_bad_eval_input(capsys, finished_run):
     assert "XYZ" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="search.elites"):
         EvalConfig(search=SearchConfig(population=4, elites=9)).validate()
+
+
+def test_table1_says_when_it_is_a_smoke_test():
+    from wce_mjx import evaluate
+
+    empty = {"splits": {"train": {}, "test": {}}}
+    assert "smoke test, not a result" in evaluate.table1_markdown(empty, {"episodes": 2})
+    assert "smoke test" not in evaluate.table1_markdown(empty, {"episodes": 100})

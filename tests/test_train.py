@@ -290,3 +290,11 @@ def test_sl_seeds_trains_fewer_sl_seeds_with_the_first_keys(tmp_path):
     assert {x.shape[0] for x in jax.tree_util.tree_leaves(state.params)} == {1}
     logged = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert {r["seed"] for r in logged} == {0}
+
+
+def test_progress_line_when_output_is_not_a_terminal():
+    line = train.progress_line("ddpg", 3000, 50_000, 15.0, 3000,
+                               {"critic_loss": np.array([0.1, 0.3]),
+                                "explore_reward": np.array([0.5, 0.7])}, ("critic_loss",))
+    assert line.startswith("[ddpg] 3000/50000 (6%) 5.00 ms/it, ETA 3m55s;"), line
+    assert "critic_loss 0.2" in line and "explore_reward 0.6" in line

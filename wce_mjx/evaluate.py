@@ -49,6 +49,7 @@ PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
     "DDPG-WCE": (97.57, 1.14, 62.91, 2.85),
 }
 APPROACHES = tuple(PAPER_TABLE1)
+FEW_EPISODES = 20  # below this many episodes per block, Table I says it is a smoke test
 SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
 
 
@@ -292,6 +293,12 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
              "DDPG-WCE against the approach, all seeds' episodes.", "", *unfinished_note(meta),
              "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
              "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
+    episodes = meta.get("episodes")
+    if isinstance(episodes, int) and episodes < FEW_EPISODES:
+        lines[3:3] = [f"**{episodes} episodes per block: a smoke test, not a result.** One "
+                      f"block's 95% interval at 50% success is +-"
+                      f"{100 * ci95(0.5, episodes):.0f} points; compare with the paper only "
+                      f"at its 100 episodes per block.", ""]
     tr, te = summary["splits"]["train"], summary["splits"]["test"]
     fewer = {a: r["seeds"] for a, r in tr.items() if r["seeds"] != meta.get("seeds", r["seeds"])}
     if fewer:

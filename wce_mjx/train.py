@@ -330,6 +330,10 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         last = {k: [float(x) for x in v] for k, v in metrics.items()}
         bar.update(cfg.chunk)
         bar.set_postfix({k: f"{np.mean(v):.3g}" for k, v in list(metrics.items())[:4]})
+        if bar.disable:  # output redirected (a log file, a device call): a line per chunk
+            print(progress_line(phase.name, it, phase.iterations, time.time() - t_start,
+                                it - summary["start_iteration"], metrics, phase.loss_keys),
+                  flush=True)
         late = deadline is not None and time.time() > deadline and it < phase.iterations
         stop = (interrupt.requested or late
                 or (max_chunks is not None and chunks >= max_chunks))
@@ -341,6 +345,19 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
     bar.close()
     summary.update(iteration=it, wall_s=time.time() - t_start, final_metrics=last)
     return state, summary
+
+
+def progress_line(name: str, it: int, total: int, wall_s: float, done: int,
+                  metrics: dict[str, np.ndarray], keys: tuple[str, ...]) -> str:
+    """One log line of a phase: iterations, ms per iteration (compile included), ETA, and
+    the seed-means of the loss metrics and of the collected-grasp success (DDPG), for
+    output that is not a terminal."""
+    ms = 1e3 * wall_s / max(done, 1)
+    eta = (total - it) * ms / 1e3
+    vals = " ".join(f"{k} {np.mean(metrics[k]):.4g}" for k in (*keys, "explore_reward")
+                    if k in metrics)
+    return (f"[{name}] {it}/{total} ({100 * it / total:.0f}%) {ms:.2f} ms/it, "
+            f"ETA {int(eta // 60)}m{int(eta % 60):02d}s; {vals}")
 
 
 def record_segment(run_dir: Path, phase: str, s: dict[str, Any]) -> float:
