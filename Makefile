@@ -9,7 +9,7 @@ RUN    ?= latest
 
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup test test-slow lint bench demo train eval ablate figures reproduce clean
+.PHONY: setup test test-slow lint bench demo train eval ablate figures reproduce clean learning-check
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -40,6 +40,9 @@ train: setup
 eval: setup
 	$(PY) -m wce_mjx.evaluate --run $(RUN) $(ARGS)
 	$(PY) -m wce_mjx.figures --run $(RUN)
+
+learning-check: setup
+	$(PY) experiments/learning_check.py $(ARGS)
 
 ablate: setup
 	$(PY) -m wce_mjx.ablate --run $(RUN) $(ARGS)
