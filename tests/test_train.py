@@ -187,7 +187,9 @@ def test_resume_rejects_overrides_and_corrupt_checkpoints(finished_run, tmp_path
             f.write_bytes(b"\0" * 16)
     rc = train.main(["--resume", str(broken)])
     assert rc == 1
-    assert "corrupt" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "corrupt" in err and "newest intact one is step 32" in err, err
+    assert len(err.strip().splitlines()) <= 3, err  # not orbax's whole TensorStore spec
 
 
 def test_help_lists_fields_with_defaults(capsys):

@@ -69,10 +69,24 @@ def restore(directory: Path, abstract_state: Any, step: int | None = None) -> tu
         try:
             state = mngr.restore(step, args=ocp.args.StandardRestore(abstract_state))
         except Exception as e:  # orbax raises many types for unreadable data
+            first = (str(e).strip().splitlines() or [""])[0][:200]
+            older = [s for s in sorted(mngr.all_steps(), reverse=True) if s < step]
+            intact = next((s for s in older if _readable(mngr, s, abstract_state)), None)
+            hint = (f"; the newest intact one is step {intact}: move {directory / str(step)} "
+                    f"away to resume from it" if intact is not None else
+                    "; no older intact checkpoint")
             raise CheckpointError(
                 f"checkpoint {directory / str(step)} is corrupt or does not match this "
-                f"run's configuration: {type(e).__name__}: {e}") from e
+                f"run's configuration ({type(e).__name__}: {first}){hint}") from None
     leaves_ok = jax.tree_util.tree_structure(state) == jax.tree_util.tree_structure(abstract_state)
     if not leaves_ok:
         raise CheckpointError(f"checkpoint {directory / str(step)} has an unexpected structure")
     return step, state
+
+
+def _readable(mngr: ocp.CheckpointManager, step: int, abstract_state: Any) -> bool:
+    try:
+        mngr.restore(step, args=ocp.args.StandardRestore(abstract_state))
+        return True
+    except Exception:  # noqa: BLE001 - any failure means "not intact"
+        return False
