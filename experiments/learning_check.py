@@ -51,6 +51,9 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags (16 samples over 24 cm: t
     "glimpse-logit": ["--net.critic", "glimpse", "--net.crop_px", "16",
                       "--ddpg.actor_objective", "logit"],
     "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7"],
+    # search inside training (the paper's future work), each beside "glimpse" (mode off)
+    **{f"glimpse-{m}": ["--net.critic", "glimpse", "--net.crop_px", "16",
+                        "--ddpg.search_in_training", m] for m in ("explore", "distill", "both")},
     "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
