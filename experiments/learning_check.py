@@ -16,9 +16,9 @@ and writes learning_check.{md,json} under --out: per arm the critic's AUC, the s
 the actor, of the critic alone and of DDPG-WCE on training and test blocks, the collected-
 grasp success of the last 1,600 iterations and the training wall-clock.
 
-    python experiments/learning_check.py                        # the default critic, seed 0
-    python experiments/learning_check.py --arms glimpse,paper   # beside the paper's critic
-    python experiments/learning_check.py --arms glimpse --seeds 0,1
+    python experiments/learning_check.py                        # the defaults, seed 0
+    python experiments/learning_check.py --arms default,paper   # beside the paper's networks
+    python experiments/learning_check.py --arms default --seeds 0,1
 
 Arms (--arms, comma-separated): see ARMS below. A finished arm is not run again unless
 --force; its run folder is experiments/runs/check-<arm>-s<seed>.
@@ -44,17 +44,22 @@ SMALL = ["--preset", "smoke", "--train_sl", "false", "--env.camera.fovy_deg", "2
          "--ddpg.num_envs", "32", "--ddpg.per_beta_iters", "1280", "--ddpg.eps_iters", "1280",
          "--ddpg.sigma_iters", "1280", "--chunk", "320", "--checkpoint_every", "1600",
          "--sl.iterations", "320", "--eval_episodes", "20", "--eval_auc_grasps", "1000"]
-ARMS: dict[str, list[str]] = {  # arm -> its own flags (16 samples over 24 cm: the image's own
-    "glimpse": ["--net.critic", "glimpse", "--net.crop_px", "16"],  # resolution at 32 px)
-    "paper": ["--net.critic", "paper"],
-    "glimpse-coord": ["--net.critic", "glimpse", "--net.crop_px", "16", "--net.actor", "coord"],
-    "glimpse-logit": ["--net.critic", "glimpse", "--net.crop_px", "16",
-                      "--ddpg.actor_objective", "logit"],
-    "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7"],
-    # search inside training (the paper's future work), each beside "glimpse" (mode off)
-    **{f"glimpse-{m}": ["--net.critic", "glimpse", "--net.crop_px", "16",
-                        "--ddpg.search_in_training", m] for m in ("explore", "distill", "both")},
-    "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9"],
+G16 = ["--net.critic", "glimpse", "--net.crop_px", "16"]  # 16 samples over 24 cm: the 32 px
+PROB = ["--ddpg.actor_objective", "probability"]  # image's own resolution; the old objective
+ARMS: dict[str, list[str]] = {  # arm -> its own flags
+    "default": G16,  # the defaults: glimpse critic, the actor ascends the logit
+    "glimpse-logit": [*G16, "--ddpg.actor_objective", "logit"],  # the same, said explicitly
+    "glimpse-probability": [*G16, *PROB],
+    "paper": ["--net.critic", "paper", *PROB],  # the paper's networks and plain DDPG
+    "glimpse-coord": [*G16, "--net.actor", "coord", *PROB],
+    "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7",
+             *PROB],
+    "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9",
+                *PROB],
+    # search inside training (the paper's future work), each beside "default" (mode off);
+    # explore is cheap on a CPU, distill and both run a search per update
+    **{f"search-{m}": [*G16, "--ddpg.search_in_training", m]
+       for m in ("explore", "distill", "both")},
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 
@@ -111,6 +116,9 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
             f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | "
             + " | ".join(f"{pct(r[f'{a}_train'])} / {pct(r[f'{a}_test'])}" for a in APPROACHES)
             + f" | {pct(r['collected_success_2nd_half'])} | {r['train_wall_s']:.0f} s |")
+    flags = {r["arm"]: " ".join(r["flags"]) for r in rows}
+    lines += ["", "Each arm's own flags (on top of the shared small run):", ""]
+    lines += [f"- {arm}: `{f}`" for arm, f in flags.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -118,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 epilog="Arms: " + "; ".join(f"{k}: {' '.join(v)}"
                                                             for k, v in ARMS.items()))
-    p.add_argument("--arms", default="glimpse", help="comma-separated arms (default glimpse)")
+    p.add_argument("--arms", default="default", help="comma-separated arms (default: default)")
     p.add_argument("--seeds", default="0", help="comma-separated training seeds")
     p.add_argument("--iterations", type=int, default=3200,
                    help="DDPG iterations per arm (a multiple of 640)")

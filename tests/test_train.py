@@ -267,17 +267,21 @@ def test_logger_without_tensorboardx_still_writes_jsonl(tmp_path, monkeypatch, c
     assert not (tmp_path / "tb").exists()
 
 
-def test_runs_written_before_actor_objective_resume_with_the_logit(tmp_path):
-    """actor_objective's default changed to 'probability'; a config.json without the field
-    (every run before it) keeps the logit objective it was trained with."""
-    cfg = tiny_cfg()
+def test_runs_written_before_a_field_resume_with_what_they_were_trained_with(tmp_path):
+    """A config.json without actor_objective (runs before it) keeps the logit objective it
+    was trained with, one without net.critic / net.actor the paper's networks; the fields
+    as written win."""
+    cfg = tiny_cfg(ddpg=dataclasses.replace(tiny_cfg().ddpg, actor_objective="probability"))
     data = json.loads(json.dumps(dataclasses.asdict(cfg)))
-    assert data["ddpg"]["actor_objective"] == "probability"
+    assert data["net"]["critic"] == "glimpse"
     (tmp_path / "config.json").write_text(json.dumps(data))
-    assert train.load_config(tmp_path).ddpg.actor_objective == "probability"
-    del data["ddpg"]["actor_objective"]
+    loaded = train.load_config(tmp_path)
+    assert loaded.ddpg.actor_objective == "probability" and loaded.net.critic == "glimpse"
+    del data["ddpg"]["actor_objective"], data["net"]["critic"], data["net"]["actor"]
     (tmp_path / "config.json").write_text(json.dumps(data))
-    assert train.load_config(tmp_path).ddpg.actor_objective == "logit"
+    loaded = train.load_config(tmp_path)
+    assert loaded.ddpg.actor_objective == "logit" and loaded.net.critic == "paper"
+    assert loaded.net.actor == "paper"
 
 
 def test_sl_seeds_trains_fewer_sl_seeds_with_the_first_keys(tmp_path):

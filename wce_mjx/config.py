@@ -210,13 +210,15 @@ class DDPGConfig:
     sigma_start: float = 0.5  # std of the Gaussian around the actor's action (action units)
     sigma_end: float = 0.015
     sigma_iters: int = 20_000
-    # what the actor ascends: "probability" (Q = sigmoid of the critic's logit, as plain
-    # DDPG) or "logit" (the logit itself). With Adam the gradient's scale is normalised away;
-    # the difference is where the critic knows nothing: the logit's gradient stays O(1) and
-    # steers the actor anyway (into a corner of the action box, in the first paper-scale run),
-    # the probability's vanishes (~Q) and the L2 term pulls the actor back. README "Results".
-    # A value critic (e.g. Pendulum) has no sigmoid: its actor ascends the value either way.
-    actor_objective: str = "probability"
+    # what the actor ascends: "logit" (the critic's logit) or "probability" (Q = its sigmoid,
+    # plain DDPG). Same maximiser; the probability's gradient vanishes (~Q) where Q ~ 0, which
+    # is where a poor actor's grasps are. With a critic that ranks grasps (the glimpse critic)
+    # the logit's gradient points somewhere useful: the CPU learning check's actor reached
+    # 75% / 81% (2 seeds) on held-out training placements against 52% / 52% (README
+    # "Choices"). With the paper's critic, which knows nothing, it steered the actor into a
+    # corner of the action box instead. A value critic has no sigmoid: its actor ascends the
+    # value either way.
+    actor_objective: str = "logit"
     # coefficient of mean(u^2) added to the actor's loss, u the actor's output before its
     # tanh (0 = plain DDPG). A saturated tanh passes no gradient, so an actor pushed into a
     # corner of the action box cannot come back even once the critic learns the corner fails;

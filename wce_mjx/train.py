@@ -415,9 +415,10 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     return summary
 
 
-# DDPG fields whose default changed after runs had been written without them: such a run
-# resumes with the behaviour it was trained with, not the new default.
-PRE_FIELD_BEHAVIOUR = {"actor_objective": "logit", "actor_preact_l2": 0.0}
+# Fields added with a default other than what runs written before them did: such a run
+# resumes (and is evaluated) with the behaviour it was trained with, not the new default.
+PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0.0},
+                       "net": {"critic": "paper", "actor": "paper"}}
 
 
 def load_config(run_dir: Path) -> TrainConfig:
@@ -425,8 +426,9 @@ def load_config(run_dir: Path) -> TrainConfig:
     if not path.exists():
         raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
     data = json.loads(path.read_text())
-    for field, value in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
-        data.setdefault("ddpg", {}).setdefault(field, value)
+    for section, fields in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
+        for field, value in fields.items():
+            data.setdefault(section, {}).setdefault(field, value)
     return cli.from_dict(TrainConfig, data)
 
 
