@@ -147,12 +147,9 @@ class ConvTrunk(nn.Module):
 def action_coords(env: EnvConfig) -> np.ndarray:
     """f32[S, S, 2]: the action coordinates (a0, a1) of the table point under each pixel
     centre (CoordConv channels; 0 at the table centre, +-1 at the workspace edges)."""
-    cam = env.camera
-    s = cam.image_size
-    g = (2.0 * (np.arange(s) + 0.5) / s - 1.0) * math.tan(math.radians(cam.fovy_deg) / 2.0)
-    g = g * cam.height / env.workspace_half
-    return np.stack([np.broadcast_to(g[None, :], (s, s)), np.broadcast_to(-g[:, None], (s, s))],
-                    axis=-1).astype(np.float32)
+    origin, d = render.camera_rays(env.camera)  # the camera's own pixel rays
+    xy = origin[:2] + d[..., :2] * (origin[2] / -d[..., 2:])  # where they meet the table
+    return (xy / env.workspace_half).astype(np.float32)
 
 
 def grasp_points(a: jax.Array, env: EnvConfig, n: int, side_m: float) -> jax.Array:
