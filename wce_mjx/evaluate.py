@@ -160,6 +160,7 @@ def uniform_grasps(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, n
     [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time
     (at most `grasp_batch` allows)."""
     batch = grasp_batch(batch)
+
     @jax.jit
     def one(k):
         k_reset, k_act, k_step = jax.random.split(k, 3)
