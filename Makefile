@@ -29,7 +29,7 @@ lint: setup
 	$(VENV)/bin/ruff check wce_mjx tests experiments
 
 bench: setup
-	$(PY) -m wce_mjx.bench $(ARGS)
+	$(PY) -m wce_mjx.lab.bench $(ARGS)
 
 demo: setup
 	$(PY) -m wce_mjx.demo $(ARGS)

@@ -39,7 +39,7 @@ case "$stage" in
   eval)
     bash "$(dirname "$0")/reproduce.sh" eval
     source "$(dirname "$0")/lib.sh"
-    $PY -m wce_mjx.bench search --out "${OUT:-experiments/results/bench}" 2>&1 \
+    $PY -m wce_mjx.lab.bench search --out "${OUT:-experiments/results/bench}" 2>&1 \
       | grep --line-buffered -v "Failed to import" ;;
   *) echo "usage: gpu_critic.sh train MIN | all MIN | eval" >&2; exit 2 ;;
 esac

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Why does the paper preset not learn? One device call that trains the paper's critic alone on
-# uniform random grasps of the training blocks (python -m wce_mjx.probe) and scores it on
+# uniform random grasps of the training blocks (python -m wce_mjx.lab.probe) and scores it on
 # held-out ones (ROC AUC, log loss), with more or fewer grasps and successes per minibatch
 # than DDPG's 1,024-grasp replay gives it. Probes, by name (PROBES, space-separated):
 #   1k-half    1,024 grasps (DDPG's replay size), half of each minibatch successes  [default]
@@ -12,7 +12,7 @@
 # Measured on one H100 (aa5a877): 20k / 20k-half took ~150 s each (36 s to collect the grasps,
 # 115 s for 5,000 updates with 10 scorings); held-out AUC 0.62 as drawn, 0.83 half successes.
 # With TRAIN_MIN > 0 it then also trains the paper preset for that many minutes (reproduce.sh
-# train, 1 seed, no SL) and diagnoses it (python -m wce_mjx.diagnose); extra arguments go to
+# train, 1 seed, no SL) and diagnoses it (python -m wce_mjx.lab.diagnose); extra arguments go to
 # that training (e.g. --ddpg.positive_share 0.5).
 # Results go to $RES (default experiments/results/learning-probe); with $OUT set, the folder is
 # also archived as $OUT/<basename of RES>.tgz after each piece (the device tool returns at most
@@ -36,19 +36,19 @@ probe() {  # probe NAME FLAGS...
   local name=$1; shift
   t "probe $name"
   # shellcheck disable=SC2086
-  $PY -m wce_mjx.probe --out "$RES/probe-$name" "$@" $PROBE_ARGS
+  $PY -m wce_mjx.lab.probe --out "$RES/probe-$name" "$@" $PROBE_ARGS
 }
 PROBES=${PROBES-1k-half 4k-half}  # PROBES="" runs none
 for name in $PROBES; do
   case "$name" in
-    1k-half) probe "$name" --grasps 1024 --steps 3000 --positive_share 0.5 ;;
-    4k-half) probe "$name" --grasps 4096 --steps 3000 --positive_share 0.5 ;;
+    1k-half) probe "$name" --grasps 1024 --steps 3000 --success_share 0.5 ;;
+    4k-half) probe "$name" --grasps 4096 --steps 3000 --success_share 0.5 ;;
     20k) probe "$name" --grasps 20000 --steps 5000 ;;
-    20k-half) probe "$name" --grasps 20000 --steps 5000 --positive_share 0.5 ;;
+    20k-half) probe "$name" --grasps 20000 --steps 5000 --success_share 0.5 ;;
     100k) probe "$name" --grasps 100000 --steps 10000 --eval_every 1000 ;;
-    100k-half) probe "$name" --grasps 100000 --steps 10000 --eval_every 1000 --positive_share 0.5 ;;
+    100k-half) probe "$name" --grasps 100000 --steps 10000 --eval_every 1000 --success_share 0.5 ;;
     100k-half-l2-0) probe "$name" --grasps 100000 --steps 10000 --eval_every 1000 \
-      --positive_share 0.5 --l2 0 ;;
+      --success_share 0.5 --l2 0 ;;
     *) echo "unknown probe $name (see the list at the top of $0)" >&2; exit 2 ;;
   esac
 done
@@ -57,6 +57,6 @@ if [ "$TRAIN_MIN" != 0 ]; then  # reproduce.sh's train stage: log copies, export
   RUN=$RUN RES=$RES/train bash "$(dirname "$0")/reproduce.sh" train --seeds 1 --train_sl false \
     --eval_every 0 --time-limit "$TRAIN_MIN" "$@"
   t diagnose  # with the critic scored as the probes score theirs (held-out ROC AUC)
-  $PY -m wce_mjx.diagnose --run "$RUN" --out "$RES/diagnose" --critic-auc "${CRITIC_AUC:-4000}"
+  $PY -m wce_mjx.lab.diagnose --run "$RUN" --out "$RES/diagnose" --critic-auc "${CRITIC_AUC:-4000}"
 fi
 t done

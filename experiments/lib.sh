@@ -14,7 +14,7 @@ PY=${PY:-python3}
 stamp() {  # stamp NAME SECONDS: record a stage's wall-clock, the commit and the card in $prov
   $PY - "$prov" "$1" "$2" <<'PYEOF'
 import json, sys
-from wce_mjx.bench.report import provenance
+from wce_mjx.runs import provenance
 path, name, secs = sys.argv[1], sys.argv[2], float(sys.argv[3])
 d = json.load(open(path))
 d.setdefault("stages", {})[name] = {"wall_s": secs, **provenance()}

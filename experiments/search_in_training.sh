@@ -6,7 +6,7 @@
 #   bash experiments/search_in_training.sh sweep [train flags]       # 1. distill_weight
 #   bash experiments/search_in_training.sh train MODE [train flags]  # 2. per mode
 #   bash experiments/search_in_training.sh eval MODE                 # 3. per mode
-#   bash experiments/search_in_training.sh report                    # 4. wce_mjx.compare
+#   bash experiments/search_in_training.sh report                    # 4. wce_mjx.lab.compare
 #
 # sweep: 1-seed runs sit-sweep-w<W> of mode distill at each weight of $WEIGHTS, with progress
 #   evaluations; the weight whose final progress wce_success is best is written to
@@ -21,7 +21,7 @@
 #   appended). For off, an evaluation in
 #   $OFF_RES (default experiments/results/paper) that has table1_outcomes.npz is reused when
 #   EVAL_ARGS is empty (set REEVAL_OFF=1 to evaluate into $RES/off instead).
-# report: python -m wce_mjx.compare over the modes of $MODES that have been evaluated, against
+# report: python -m wce_mjx.lab.compare over the modes of $MODES that have been evaluated, against
 #   off; it stops with a message if their evaluation configs differ.
 # Train flags pass through to `python -m wce_mjx.train` after the defaults above (the mode flags
 # come last), e.g. `--preset smoke --eval_every 64` for a CPU smoke test (with
@@ -161,7 +161,7 @@ sweep)
   done
   $PY - "$RES/distill_weight.json" "${cands[@]}" <<'PYEOF'
 import json, sys
-from wce_mjx.compare import sweep_choice
+from wce_mjx.lab.compare import sweep_choice
 out, rest = sys.argv[1], sys.argv[2:]
 choice = sweep_choice(dict(zip(rest[::2], rest[1::2])))
 json.dump(choice, open(out, "w"), indent=2)
@@ -221,7 +221,7 @@ report)
     d=$(res_of "$m")
     if [ -f "$d/table1.json" ]; then runs+=("$m=$d"); else echo "skip $m: no $d/table1.json"; fi
   done
-  run_stage report $PY -m wce_mjx.compare "${runs[@]}" --reference off --out "$RES"
+  run_stage report $PY -m wce_mjx.lab.compare "${runs[@]}" --reference off --out "$RES"
   ;;
 esac
 echo "done: $RES"

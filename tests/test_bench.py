@@ -5,8 +5,8 @@ import dataclasses
 
 import pytest
 
-from wce_mjx.bench import profile, scaling
-from wce_mjx.bench import train as bench_train
+from wce_mjx.lab.bench import profile, scaling
+from wce_mjx.lab.bench import train as bench_train
 
 
 @pytest.mark.parametrize("quick", [True, False])
@@ -74,7 +74,7 @@ def test_op_names_read_the_name_stack_of_a_compiled_module():
 
 
 def test_markdown_tables_show_dicts_inline_and_lists_as_their_own_tables(tmp_path, monkeypatch):
-    from wce_mjx.bench import report
+    from wce_mjx.lab.bench import report
 
     monkeypatch.setattr(report, "ROOT", tmp_path)
     bench = tmp_path / "bench"

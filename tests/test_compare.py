@@ -1,4 +1,4 @@
-"""wce_mjx.compare on small fabricated evaluations (no training, no simulation)."""
+"""wce_mjx.lab.compare on small fabricated evaluations (no training, no simulation)."""
 
 import csv
 import json
@@ -10,13 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wce_mjx import blocks, cli, compare, evaluate
+from wce_mjx import blocks, cli, evaluate, rollout, runs
 from wce_mjx.config import EvalConfig, TrainConfig
+from wce_mjx.lab import compare
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 4  # per block
 IDS = np.repeat(np.arange(1, blocks.NUM_BLOCKS + 1), EPISODES)
-TEST = evaluate.split_mask(IDS, "test")
+TEST = rollout.split_mask(IDS, "test")
 
 
 def rewards(seeds: int = 2, seed: int = 0, **fixed: np.ndarray) -> dict[str, np.ndarray]:
@@ -66,14 +67,14 @@ def make_run(path: Path, r: dict[str, np.ndarray], lines: list[dict] | None = No
 
 def test_outcomes_round_trip(tmp_path):
     r = rewards(seeds=3)
-    evaluate.save_outcomes(tmp_path / "o.npz", r)
-    back = evaluate.load_outcomes(tmp_path / "o.npz")
+    runs.save_outcomes(tmp_path / "o.npz", r)
+    back = runs.load_outcomes(tmp_path / "o.npz")
     assert set(back) == set(r)
     assert back["DDPG"].dtype == np.uint8 and back["_block_ids"].dtype == np.int32
     for k in r:
         np.testing.assert_array_equal(back[k], r[k])
-    evaluate.save_outcomes(tmp_path / "f.npz", {"x": np.array([[0.5, 1.0]]), "_block_ids": IDS[:2]})
-    assert evaluate.load_outcomes(tmp_path / "f.npz")["x"][0, 0] == 0.5  # not 0/1: kept as float
+    runs.save_outcomes(tmp_path / "f.npz", {"x": np.array([[0.5, 1.0]]), "_block_ids": IDS[:2]})
+    assert runs.load_outcomes(tmp_path / "f.npz")["x"][0, 0] == 0.5  # not 0/1: kept as float
 
 
 def test_identical_runs_pair_to_zero(tmp_path):

@@ -265,7 +265,7 @@ def test_pendulum_v1_gymnax():
     """The DDPG core on a peer environment: gymnax Pendulum-v1, mean return > -250.
 
     Measured on 2 CPU cores: -137 after 6,000 iterations (~20 s)."""
-    from wce_mjx.tasks import PendulumTask
+    from tests.pendulum import PendulumTask
 
     task = PendulumTask()
     cfg = DDPGConfig(iterations=6000, batch_size=128, buffer_size=50_000, prefill=1000,

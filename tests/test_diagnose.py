@@ -1,4 +1,4 @@
-"""`python -m wce_mjx.diagnose`: actor saturation, critic levels, random-grasp chance."""
+"""`python -m wce_mjx.lab.diagnose`: actor saturation, critic levels, random-grasp chance."""
 
 import json
 
@@ -6,8 +6,9 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from wce_mjx import blocks, diagnose, evaluate
+from wce_mjx import blocks, evaluate, rollout
 from wce_mjx.config import EvalConfig
+from wce_mjx.lab import diagnose
 
 
 def test_report_of_a_run(finished_run, tmp_path):
@@ -35,7 +36,7 @@ def test_saturated_actor_and_distances(finished_run):
     """A scaled-up actor is reported saturated in every state; the distances are those of
     the actions themselves."""
     env, nets, params, _ = evaluate.load(str(finished_run))
-    ep = evaluate.make_episodes(env, EvalConfig(episodes=1), blocks.TRAIN_IDS)
+    ep = rollout.make_episodes(env, EvalConfig(episodes=1), blocks.TRAIN_IDS)
     pick = lambda t: jax.tree_util.tree_map(lambda x: 1e4 * x[0], t)  # noqa: E731
     r = diagnose.networks_report(nets, pick(params["actor"]),
                                  jax.tree_util.tree_map(lambda x: x[0], params["critic"]),

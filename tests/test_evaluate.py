@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from wce_mjx import ablate, evaluate, figures
+from wce_mjx import ablate, evaluate, figures, rollout, runs
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
 
 
@@ -30,10 +30,10 @@ def test_mcnemar_exact():
 
 def test_search_configs_of_approaches():
     base = SearchConfig(iterations=5, population=32)
-    ce = evaluate.search_config(base, "CE")
+    ce = rollout.search_config(base, "CE")
     assert (ce.actor_init, ce.weighted, ce.record_best) == (False, False, False)
     assert (ce.iterations, ce.population) == (5, 32)
-    w = evaluate.search_config(base, "DDPG-WCE")
+    w = rollout.search_config(base, "DDPG-WCE")
     assert (w.actor_init, w.weighted, w.record_best) == (True, True, True)
 
 
@@ -61,7 +61,7 @@ def test_sl_with_fewer_seeds_is_paired_over_its_seeds():
          "DDPG-WCE": rng.integers(0, 2, (3, 72)).astype(float)}
     s = evaluate.summarise(r)
     te = s["splits"]["test"]
-    m = evaluate.split_mask(ids, "test")
+    m = rollout.split_mask(ids, "test")
     assert te["SL"]["seeds"] == 1 and te["DDPG-WCE"]["seeds"] == 3
     assert te["SL"]["paired_vs_DDPG-WCE"] == evaluate.mcnemar_exact(r["SL"][:, m],
                                                                     r["DDPG-WCE"][:1, m])
@@ -78,7 +78,7 @@ def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     assert data["meta"]["episodes"] == 1
     assert (out / "table1.md").read_text().count("|") > 20
     assert len((out / "table1_per_block.csv").read_text().splitlines()) == 1 + 18 * 5
-    outcomes = evaluate.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
+    outcomes = runs.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
     assert set(outcomes) == set(evaluate.APPROACHES) | {"_block_ids"}
     assert outcomes["DDPG"].shape == (data["meta"]["seeds"], 18)
     assert evaluate.summarise(outcomes)["splits"]["test"]["DDPG"]["rate"] == pytest.approx(

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import ddpg, sharding, train
+from wce_mjx import ddpg, runs, sharding, train
 from wce_mjx.config import NetworkConfig
 from wce_mjx.networks import make_networks
 
@@ -70,11 +70,11 @@ def test_run_phase_with_mesh_checkpoints_and_resumes(tmp_path):
 
     cfg = tiny_cfg(seeds=4)
     mesh = sharding.make_mesh(4)
-    ref, _ = train.run_phase(phase, cfg, tmp_path / "a", train.Logger(tmp_path), train._Interrupt())
+    ref, _ = train.run_phase(phase, cfg, tmp_path / "a", runs.Logger(tmp_path), train._Interrupt())
     (tmp_path / "b").mkdir()
-    train.run_phase(phase, cfg, tmp_path / "b", train.Logger(tmp_path / "b"), train._Interrupt(),
+    train.run_phase(phase, cfg, tmp_path / "b", runs.Logger(tmp_path / "b"), train._Interrupt(),
                     max_chunks=3, mesh=mesh)  # stops at 48 with the checkpoint at 32
-    got, _ = train.run_phase(phase, cfg, tmp_path / "b", train.Logger(tmp_path / "b"),
+    got, _ = train.run_phase(phase, cfg, tmp_path / "b", runs.Logger(tmp_path / "b"),
                              train._Interrupt(), mesh=mesh)
     assert len(got.agent.critic["trunk"]["params"]["Conv_0"]["kernel"].sharding.device_set) == 4
     _close(ref.agent, got.agent)

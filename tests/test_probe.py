@@ -1,11 +1,11 @@
-"""`python -m wce_mjx.probe`: the critic trained alone on random grasps."""
+"""`python -m wce_mjx.lab.probe`: the critic trained alone on random grasps."""
 
 import json
 
 import numpy as np
 import pytest
 
-from wce_mjx import probe
+from wce_mjx.lab import probe
 
 
 def _auc_pairs(score, label):
@@ -51,7 +51,7 @@ def test_probe_end_to_end_small(tmp_path):
 @pytest.mark.parametrize("argv,needle", [(["--batch_size", "0"], "batch_size"),
                                          (["--grasps", "8", "--batch_size", "16"], "batch_size"),
                                          (["--lr", "0"], "lr"),
-                                         (["--positive_share", "1"], "positive_share")])
+                                         (["--success_share", "1"], "success_share")])
 def test_bad_input(argv, needle, capsys):
     with pytest.raises(SystemExit):
         probe.main(argv)

@@ -381,7 +381,7 @@ def test_one_executable_per_batch(tiny):
             outs.append(S.search_critic(nets, critic, o, m, k, cfg))
             jax.block_until_ready(outs[-1])
     assert n["compile"] == 1 and n["trace"] == 1, n
-    assert n["names"] == ["jit(critic_search)"]
+    assert n["names"] == ["jit(search_critic_unchecked)"]
     assert S._search_critic_jit._cache_size() == before + 1
     assert not np.allclose(np.asarray(outs[0][0]), np.asarray(outs[1][0]))
 

@@ -44,7 +44,7 @@ def test_off_is_the_paper_trainer(monkeypatch):
 
     ref, _ = _run(_trainer())
     with monkeypatch.context() as mp:
-        mp.setattr(search, "critic_search", boom)
+        mp.setattr(search, "search_critic_unchecked", boom)
         off, _ = _run(_trainer(search_in_training="off"))
     zero, _ = _run(_trainer(search_in_training="distill", distill_weight=0.0))
     for a, b, c in zip(jax.tree_util.tree_leaves(ref.agent), jax.tree_util.tree_leaves(off.agent),

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import checkpoints, train
+from wce_mjx import checkpoints, runs, train
 from wce_mjx.config import ConfigError, DDPGConfig, TrainConfig
 
 from .conftest import tiny_cfg
@@ -40,7 +40,7 @@ def test_run_folder_contents(finished_run):
     assert [r["iteration"] for r in evals] == [32, 64]
     assert all(0 <= r["actor_success"] <= 1 and 0 <= r["wce_success"] <= 1 for r in evals)
     assert any((finished_run / "tb").rglob("events.out.tfevents.*"))
-    cfg = train.load_config(finished_run)
+    cfg = runs.load_config(finished_run)
     assert cfg == tiny_cfg()
 
 
@@ -51,7 +51,7 @@ def test_resume_equals_uninterrupted(finished_run, tmp_path):
     first = train.train(tiny_cfg(), run_dir, max_chunks=3)
     assert first.get("stopped")
     assert checkpoints.latest_step(run_dir / "checkpoints" / "ddpg") == 32
-    train.train(train.load_config(run_dir), run_dir)
+    train.train(runs.load_config(run_dir), run_dir)
     a, b = train.load_params(finished_run), train.load_params(run_dir)
     for k in ("actor", "critic", "sl"):
         for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
@@ -121,7 +121,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
 
     phase = train.Phase("ddpg", 64, init, chunk, ("critic_loss",))
     cfg = tiny_cfg()
-    logger = train.Logger(tmp_path)
+    logger = runs.Logger(tmp_path)
     with pytest.raises(train.NaNLoss, match="critic_loss at iteration 48"):
         train.run_phase(phase, cfg, tmp_path, logger, train._Interrupt())
     ck = tmp_path / "checkpoints" / "ddpg"
@@ -221,7 +221,7 @@ def test_kill_minus_9_then_resume_matches(finished_run, tmp_path):
         time.sleep(0.5)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert train.load_config(run_dir) == dataclasses.replace(cfg, run_name=str(run_dir))
+    assert runs.load_config(run_dir) == dataclasses.replace(cfg, run_name=str(run_dir))
     rc = subprocess.run([*args[:3], "--resume", str(run_dir)], cwd=ROOT, env=env).returncode
     assert rc == 0
     a, b = train.load_params(finished_run), train.load_params(run_dir)
@@ -244,8 +244,8 @@ def test_export_then_load_without_checkpoints(finished_run, tmp_path):
     moved = tmp_path / "moved"
     moved.mkdir()
     shutil.copy(finished_run / "config.json", moved / "config.json")
-    shutil.copytree(finished_run / train.EXPORT, moved / train.EXPORT)
-    size = sum(f.stat().st_size for f in (moved / train.EXPORT).rglob("*") if f.is_file())
+    shutil.copytree(finished_run / runs.EXPORT, moved / runs.EXPORT)
+    size = sum(f.stat().st_size for f in (moved / runs.EXPORT).rglob("*") if f.is_file())
     full = sum(f.stat().st_size for f in (finished_run / "checkpoints").rglob("*") if f.is_file())
     assert size < full / 2
     a, b = train.load_params(finished_run), train.load_params(moved)
@@ -258,7 +258,7 @@ def test_logger_without_tensorboardx_still_writes_jsonl(tmp_path, monkeypatch, c
     """A machine without tensorboardX (the GPU image lacks it) loses the TensorBoard files, not
     the run: the warning comes when the logger is made, before any compile."""
     monkeypatch.setitem(sys.modules, "tensorboardX", None)  # import raises ImportError
-    log = train.Logger(tmp_path)
+    log = runs.Logger(tmp_path)
     assert "tensorboardX is not installed" in capsys.readouterr().err
     log.log("ddpg", 16, [0, 1], {"critic_loss": np.array([0.5, 0.25])})
     log.close()
@@ -275,11 +275,11 @@ def test_runs_written_before_a_field_resume_with_what_they_were_trained_with(tmp
     data = json.loads(json.dumps(dataclasses.asdict(cfg)))
     assert data["net"]["critic"] == "glimpse"
     (tmp_path / "config.json").write_text(json.dumps(data))
-    loaded = train.load_config(tmp_path)
+    loaded = runs.load_config(tmp_path)
     assert loaded.ddpg.actor_objective == "probability" and loaded.net.critic == "glimpse"
     del data["ddpg"]["actor_objective"], data["net"]["critic"], data["net"]["actor"]
     (tmp_path / "config.json").write_text(json.dumps(data))
-    loaded = train.load_config(tmp_path)
+    loaded = runs.load_config(tmp_path)
     assert loaded.ddpg.actor_objective == "logit" and loaded.net.critic == "paper"
     assert loaded.net.actor == "paper"
 
@@ -290,7 +290,7 @@ def test_sl_seeds_trains_fewer_sl_seeds_with_the_first_keys(tmp_path):
                                   np.asarray(train.seed_keys(tiny_cfg(seeds=2), "sl"))[:1])
     assert train.seed_keys(cfg, "ddpg").shape == (2, 2)
     sl_phase = next(p for p in train.build(cfg)[2] if p.name == "sl")  # SL alone: cheaper
-    state, summary = train.run_phase(sl_phase, cfg, tmp_path, train.Logger(tmp_path),
+    state, summary = train.run_phase(sl_phase, cfg, tmp_path, runs.Logger(tmp_path),
                                      train._Interrupt())
     assert summary["iteration"] == 16
     assert {x.shape[0] for x in jax.tree_util.tree_leaves(state.params)} == {1}

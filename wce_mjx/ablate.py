@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate
+from wce_mjx import blocks, cli, evaluate, runs
 
 VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
 LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = evaluate.summarise(rewards)
     seeds = int(rewards[VARIANTS[0]].shape[0])
     meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
-    out_dir = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
+    out_dir = Path(args.out) if args.out else runs.RESULTS / run_dir.name
     md = markdown(summary, meta)
     evaluate.write_results(out_dir, "ablation", summary, meta, md, rewards)
     rates = per_block_rates(rewards)

@@ -18,6 +18,7 @@ import functools
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -30,8 +31,10 @@ HIDDEN_HALF: float = 1e-3  # m, half size of the padding cubes hidden inside cub
 ASSET = Path(__file__).resolve().parents[1] / "assets" / "blocks.json"
 
 
-def wrap_yaw(yaw: float) -> float:
-    """Wrap an angle (rad) into [-pi/2, pi/2) (the gripper's half-turn symmetry)."""
+def wrap_yaw(yaw: Any) -> Any:
+    """An angle (rad; a float or an array, traced or not) wrapped into [-pi/2, pi/2): the
+    parallel gripper's half-turn symmetry. (`ddpg.wrap_periodic` is the same wrap in action
+    units, [-1, 1).)"""
     return (yaw + math.pi / 2) % math.pi - math.pi / 2
 
 

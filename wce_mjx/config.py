@@ -1,4 +1,6 @@
-"""Frozen configuration dataclasses; the defaults are the paper's values (section IV-A).
+"""Frozen configuration dataclasses; the defaults are the paper's values (section IV-A)
+except where README "Choices" says why not: DDPGConfig.num_envs, actor_objective and
+actor_preact_l2, NetworkConfig.critic (the glimpse critic).
 
 Every module takes its settings from one of these. The command lines (`wce_mjx.cli`) are
 generated from the fields, so a field added here is a flag everywhere it is used.
@@ -52,7 +54,7 @@ class EnvConfig:
     lift_height: float = 0.15  # m the gripper rises during the lift phase
     success_rise: float = 0.075  # m the block's COM must have risen at the end of the hold
     grip_force: float = 15.0  # N, force limit of each finger actuator
-    solver_iterations: int = 4  # Newton iterations (2 gave NaNs in the prototype)
+    solver_iterations: int = 4  # Newton iterations per step
     ls_iterations: int = 6
     # MJX only: the solver gets at most this many contacts per world (the deepest ones; the
     # scene has 72 candidates, at most ~44 touch at once); -1 keeps all. Native MuJoCo ignores it.
@@ -200,9 +202,7 @@ class DDPGConfig:
     per_beta_iters: int = 20_000  # beta rises linearly to 1.0 over these iterations
     per_eps: float = 1e-3  # priority = |TD error| + per_eps
     # share of each minibatch drawn from the stored successes (reward > 0), by prioritized
-    # replay restricted to them; 0 = the paper. Not in the paper: a probe of the critic alone
-    # (experiments/learning_probe.sh, README "Results") ranked held-out grasps at chance from
-    # minibatches as drawn (~1.4% successes) and at AUC ~0.8 from half-success ones.
+    # replay restricted to them; 0 = the paper (not in the paper; README "Results")
     positive_share: float = 0.0
     eps_start: float = 1.0  # probability of exploring
     eps_end: float = 0.05
@@ -212,12 +212,8 @@ class DDPGConfig:
     sigma_iters: int = 20_000
     # what the actor ascends: "logit" (the critic's logit) or "probability" (Q = its sigmoid,
     # plain DDPG). Same maximiser; the probability's gradient vanishes (~Q) where Q ~ 0, which
-    # is where a poor actor's grasps are. With a critic that ranks grasps (the glimpse critic)
-    # the logit's gradient points somewhere useful: the CPU learning check's actor reached
-    # 75% / 81% (2 seeds) on held-out training placements against 52% / 52% (README
-    # "Choices"). With the paper's critic, which knows nothing, it steered the actor into a
-    # corner of the action box instead. A value critic has no sigmoid: its actor ascends the
-    # value either way.
+    # is where a poor actor's grasps are (README "Choices"). A value critic has no sigmoid:
+    # its actor ascends the value either way.
     actor_objective: str = "logit"
     # coefficient of mean(u^2) added to the actor's loss, u the actor's output before its
     # tanh (0 = plain DDPG). A saturated tanh passes no gradient, so an actor pushed into a
@@ -296,15 +292,14 @@ class TrainConfig:
     seed: int = 0  # seeds run are seed, seed + 1, ..., seed + seeds - 1
     seeds: int = 1
     # SL's seeds: seed, ..., seed + sl_seeds - 1, the first of DDPG's (0 = as many as DDPG).
-    # The paper's SL is one baseline agent; on one H100 each SL seed costs ~150 s (50k
-    # iterations, 2.97 ms each), so reproduce.sh trains DDPG with 5 seeds and SL with 1.
+    # The paper's SL is one baseline agent; reproduce.sh trains DDPG with 5 seeds, SL with 1.
     sl_seeds: int = 0
     run_name: str = ""  # folder under experiments/runs/ ("" = preset + timestamp)
     chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk
     # seeds whose network updates run side by side with vmap (0 = all of them); the groups
     # run one after another inside the same compiled program (lax.map). The simulation is
     # batched over all seeds either way. vmap over parameters turns every convolution into a
-    # grouped one, which may run slower per seed than one seed's: `python -m wce_mjx.bench
+    # grouped one, which may run slower per seed than one seed's: `python -m wce_mjx.lab.bench
     # train` measures both. Results agree either way (up to float rounding).
     seed_vmap: int = 0
     checkpoint_every: int = 5_000  # iterations; also at the end and on Ctrl-C

@@ -5,7 +5,7 @@ Read top to bottom: schedules -> exploration -> losses -> one update -> one roun
 The host (`wce_mjx.train`) only calls `make_trainer(...).chunk` in a loop, logs and saves.
 
 The algorithm does not know about grasping: it talks to a `Task` (below), which owns the
-worlds. `wce_mjx.tasks` has the grasp task and gymnax's Pendulum-v1.
+worlds. `wce_mjx.env.GraspTask` is the grasp task (tests/pendulum.py: gymnax Pendulum-v1).
 
 Choices where the paper is silent (also in README):
 - Critic loss: binary cross-entropy on the critic's logit for a success-probability critic
@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import optax
 
 from wce_mjx import replay as replay_lib
+from wce_mjx import search
 from wce_mjx.config import DDPGConfig
 from wce_mjx.networks import Networks, Params
 from wce_mjx.replay import Replay, Transition
@@ -150,6 +151,67 @@ def adam_l2(lr: float, l2: float) -> optax.GradientTransformation:
     return optax.chain(optax.add_decayed_weights(l2), optax.adam(lr))
 
 
+# ----------------------------------------------------------------------------- losses
+
+
+def td_target(nets: Networks, agent: AgentState, batch: Transition) -> jax.Array:
+    """y [B] = r + discount * Q'(s', pi'(s')) from the target networks, or r for one-step
+    episodes (no next observation); clipped to [0, 1] for a probability critic."""
+    if batch.next_obs is None:
+        y = batch.reward
+    else:
+        a_next = nets.actor(agent.target_actor, batch.next_obs)
+        q_next = nets.critic(agent.target_critic, batch.next_obs, a_next)
+        y = batch.reward + batch.discount * q_next
+    if nets.critic_output == "probability":
+        y = jnp.clip(y, 0.0, 1.0)
+    return jax.lax.stop_gradient(y)
+
+
+def critic_loss(critic: Params, nets: Networks, batch: Transition, y: jax.Array,
+                weights: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+    """Importance-weighted BCE on the logit (probability critic) or squared error (value
+    critic) against targets y [B] -> (loss, (q [B], td error y - q [B]))."""
+    h = nets.features(critic, batch.obs)
+    logit = nets.q_logit_from_features(critic, h, batch.action)
+    if nets.critic_output == "probability":
+        per_sample = optax.sigmoid_binary_cross_entropy(logit, y)
+    else:
+        per_sample = jnp.square(logit - y)
+    q = nets.output(logit)
+    return jnp.mean(weights * per_sample), (q, y - q)
+
+
+def distill_loss(action: jax.Array, target: jax.Array,
+                 periodic_dims: tuple[int, ...]) -> jax.Array:
+    """mean over the batch of |action - target|^2 (actions [B, d]), periodic coordinates
+    wrapped; no gradient flows into the target."""
+    diff = wrap_periodic(action - jax.lax.stop_gradient(target), periodic_dims)
+    return jnp.mean(jnp.sum(jnp.square(diff), axis=-1))
+
+
+def actor_loss(actor: Params, critic: Params, nets: Networks, cfg: DDPGConfig, obs: jax.Array,
+               target: jax.Array | None = None, periodic_dims: tuple[int, ...] = ()
+               ) -> jax.Array:
+    """-mean of the critic's probability (cfg.actor_objective "probability") or logit
+    ("logit"), or of its value (a value critic), at the actor's action, plus
+    cfg.actor_preact_l2 * mean |u|^2 (u the actor's pre-tanh output); with a `target` action
+    [B, d] (search in training), plus cfg.distill_weight * distill_loss. The critic's trunk
+    gets no gradient; dQ/da reaches the actor through the action alone."""
+    u = nets.actor_preactivation(actor, obs)
+    a = jnp.tanh(u)
+    h = jax.lax.stop_gradient(nets.features(critic, obs))
+    logit = nets.q_logit_from_features(critic, h, a)
+    use_probability = (cfg.actor_objective == "probability"
+                       and nets.critic_output == "probability")
+    loss = -jnp.mean(jax.nn.sigmoid(logit) if use_probability else logit)
+    if cfg.actor_preact_l2:  # a Python constant: no branch in the compiled code
+        loss = loss + cfg.actor_preact_l2 * jnp.mean(jnp.sum(jnp.square(u), axis=-1))
+    if target is not None:
+        loss = loss + cfg.distill_weight * distill_loss(a, target, periodic_dims)
+    return loss
+
+
 @dataclasses.dataclass(frozen=True)
 class Trainer:
     """The compiled pieces of one DDPG run, closed over static settings.
@@ -166,62 +228,29 @@ class Trainer:
     actor_tx: optax.GradientTransformation
     critic_tx: optax.GradientTransformation
 
-    # --- losses
+    # --- the losses, bound to this run's networks and settings
 
     def td_target(self, agent: AgentState, batch: Transition) -> jax.Array:
-        if batch.next_obs is None:  # one-step episodes: the target is the reward
-            y = batch.reward
-        else:
-            a_next = self.nets.actor(agent.target_actor, batch.next_obs)
-            q_next = self.nets.critic(agent.target_critic, batch.next_obs, a_next)
-            y = batch.reward + batch.discount * q_next
-        if self.nets.critic_output == "probability":
-            y = jnp.clip(y, 0.0, 1.0)
-        return jax.lax.stop_gradient(y)
+        return td_target(self.nets, agent, batch)
 
     def critic_loss(self, critic: Params, batch: Transition, y: jax.Array,
                     weights: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
-        """Importance-weighted BCE (probability) or squared error (value) -> (loss, (q, td))."""
-        h = self.nets.features(critic, batch.obs)
-        logit = self.nets.q_logit_from_features(critic, h, batch.action)
-        if self.nets.critic_output == "probability":
-            per_sample = optax.sigmoid_binary_cross_entropy(logit, y)
-        else:
-            per_sample = jnp.square(logit - y)
-        q = self.nets.output(logit)
-        return jnp.mean(weights * per_sample), (q, y - q)
+        return critic_loss(critic, self.nets, batch, y, weights)
 
     def actor_loss(self, actor: Params, critic: Params, obs: jax.Array,
                    target: jax.Array | None = None) -> jax.Array:
-        """-mean of the critic's probability (actor_objective "probability") or logit
-        ("logit"), or of its value (a value critic), at the actor's action, plus
-        actor_preact_l2 * mean |u|^2 (u the actor's pre-tanh output); with a `target`
-        action [B, d] (search in training), plus distill_weight * distill_loss."""
-        u = self.nets.actor_preactivation(actor, obs)
-        a = jnp.tanh(u)
-        h = jax.lax.stop_gradient(self.nets.features(critic, obs))
-        logit = self.nets.q_logit_from_features(critic, h, a)
-        use_probability = (self.cfg.actor_objective == "probability"
-                           and self.nets.critic_output == "probability")
-        loss = -jnp.mean(jax.nn.sigmoid(logit) if use_probability else logit)
-        if self.cfg.actor_preact_l2:  # a Python constant: no branch in the compiled code
-            loss = loss + self.cfg.actor_preact_l2 * jnp.mean(jnp.sum(jnp.square(u), axis=-1))
-        if target is not None:
-            loss = loss + self.cfg.distill_weight * self.distill_loss(a, target)
-        return loss
+        return actor_loss(actor, critic, self.nets, self.cfg, obs, target,
+                          self.task.periodic_dims)
 
     def distill_loss(self, action: jax.Array, target: jax.Array) -> jax.Array:
-        """mean over the batch of |action - target|^2, periodic coordinates wrapped."""
-        diff = wrap_periodic(action - jax.lax.stop_gradient(target), self.task.periodic_dims)
-        return jnp.mean(jnp.sum(jnp.square(diff), axis=-1))
+        return distill_loss(action, target, self.task.periodic_dims)
 
     def searched(self, critic: Params, obs: jax.Array, start: jax.Array,
                  key: chex.PRNGKey) -> jax.Array:
         """WCE's actions [B, d] over `critic`, started from `start` (search in training)."""
-        from wce_mjx.search import critic_search
-
-        action, _ = critic_search(critic, obs, jax.lax.stop_gradient(start), key,
-                                  networks=self.nets, config=self.cfg.train_search)
+        action, _ = search.search_critic_unchecked(critic, obs, jax.lax.stop_gradient(start),
+                                                  key, networks=self.nets,
+                                                  config=self.cfg.train_search)
         return action
 
     # --- one update

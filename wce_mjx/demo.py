@@ -21,10 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli
+from wce_mjx import ablate, blocks, cli, evaluate, figures, render, train
+from wce_mjx import env as E
 from wce_mjx.config import CameraConfig, EnvConfig
+from wce_mjx.runs import RESULTS
 
-OUT = Path(__file__).resolve().parents[1] / "experiments" / "results" / "demo"
+OUT = RESULTS / "demo"
 
 
 def _plt():
@@ -37,9 +39,6 @@ def _plt():
 
 
 def world_demo(out: Path, image_size: int = 128) -> dict:
-    from wce_mjx import env as E
-    from wce_mjx import render
-
     plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
     env = E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=image_size)))
@@ -124,8 +123,6 @@ def main(argv: list[str] | None = None) -> int:
           f"grasps.md, grasp.gif, grasp_height.png")
     if args.world_only:
         return 0
-    from wce_mjx import ablate, evaluate, figures, train
-
     name = f"demo-smoke-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     print(f"2/2 the pipeline on the smoke preset (run {name}) ...", flush=True)
     steps = [("train", lambda: train.main(["--preset", "smoke", "--run_name", name])),

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import functools
 import io
 import math
@@ -71,7 +72,9 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco-mjx prints "Failed to 
     from mujoco import mjx  # twice on import; the JAX implementation used here needs no warp
 
 from wce_mjx import blocks, render
+from wce_mjx.blocks import wrap_yaw
 from wce_mjx.config import ConfigError, EnvConfig
+from wce_mjx.replay import Transition
 
 DEFAULT_CONFIG = EnvConfig()
 
@@ -220,11 +223,6 @@ def action_to_pose(a: jax.Array, cfg: EnvConfig = DEFAULT_CONFIG) -> jax.Array:
     return a * jnp.array(cfg.action_scale(), jnp.float32)
 
 
-def wrap_yaw(yaw: jax.Array) -> jax.Array:
-    """Angle (rad) wrapped into [-pi/2, pi/2) (the parallel gripper's half-turn symmetry)."""
-    return jnp.mod(yaw + math.pi / 2, math.pi) - math.pi / 2
-
-
 def pose_to_action(pose: jax.Array, cfg: EnvConfig = DEFAULT_CONFIG) -> jax.Array:
     """Action f32[..., 3] from a gripper pose f32[..., 3] (x, y, yaw); the yaw is first wrapped
     into [-pi/2, pi/2) (so a2 in [-1, 1)); x, y are not clipped."""
@@ -275,18 +273,12 @@ def _quat_yaw(yaw):
                       jnp.sin(yaw / 2)], axis=-1)
 
 
-def _tilt_deg(quat: jax.Array) -> jax.Array:
-    """Angle (deg) between the block's z axis and the world z axis, from (w, x, y, z)."""
-    q = quat / jnp.linalg.norm(quat)
+def tilt_deg(quat: Any, xp: Any = jnp) -> Any:
+    """Angle (deg) between the block's z axis and the world z axis, from its quaternion
+    (w, x, y, z); xp = jnp (traced) or np (native MuJoCo's float64 state)."""
+    q = quat / xp.linalg.norm(quat)
     czz = 1 - 2 * (q[1] ** 2 + q[2] ** 2)
-    return jnp.degrees(jnp.arccos(jnp.clip(czz, -1.0, 1.0)))
-
-
-def _yaw_mat(yaw):
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    z, o = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.stack([jnp.stack([c, -s, z], -1), jnp.stack([s, c, z], -1),
-                      jnp.stack([z, z, o], -1)], -2)
+    return xp.degrees(xp.arccos(xp.clip(czz, -1.0, 1.0)))
 
 
 def _is_python_int(x: Any) -> bool:
@@ -381,10 +373,7 @@ class GraspEnv:
         """World boxes of the block at rest: pos f32[6, 3] (m), mat f32[6, 3, 3] (columns =
         box axes), half f32[6, 3] (m), valid bool[6]."""
         i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
-        rot = _yaw_mat(state.pose[2])
-        com = jnp.stack([state.pose[0], state.pose[1], self._com_height[i]])
-        pos = com + self._cube_pos[i] @ rot.T
-        mat = jnp.broadcast_to(rot, (blocks.MAX_CUBES, 3, 3))
+        pos, mat = render.place_boxes(self._cube_pos[i], state.pose, self._com_height[i])
         return pos, mat, self._cube_half[i], self._cube_valid[i]
 
     def observe(self, state: State) -> jax.Array:
@@ -435,7 +424,7 @@ class GraspEnv:
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         nan = ~finite | bad_action
         lift = jnp.where(nan, 0.0, d.qpos[2] - com_h)
-        tilt = jnp.where(nan, 0.0, _tilt_deg(d.qpos[3:7]))
+        tilt = jnp.where(nan, 0.0, tilt_deg(d.qpos[3:7]))
         success = (lift >= self.config.success_rise) & ~nan
         info = dict(lift=lift, tilt=tilt, nan=nan, success=success,
                     block_pos=jnp.where(nan, 0.0, d.qpos[0:3]),
@@ -513,8 +502,7 @@ class GraspEnv:
         finite = bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
         com_h = float(blocks.tables().com_height[bid - 1])
         lift = float(d.qpos[2] - com_h) if finite else 0.0
-        q = d.qpos[3:7] / np.linalg.norm(d.qpos[3:7])
-        tilt = float(np.degrees(np.arccos(np.clip(1 - 2 * (q[1] ** 2 + q[2] ** 2), -1, 1))))
+        tilt = float(tilt_deg(d.qpos[3:7], np))
         success = finite and lift >= self.config.success_rise
         return float(success), dict(lift=lift, tilt=tilt if finite else 0.0, nan=not finite,
                                     success=success, block_pos=d.qpos[0:3].copy())
@@ -525,3 +513,40 @@ __all__ = [
     "make_xml", "mj_model_for_block", "phase_steps", "control_profile", "OPEN_HALF",
     "GRIPPER_GROUP", "QPOS_BLOCK", "QPOS_GRIPPER", "QPOS_FINGERS",
 ]
+
+
+# ----------------------------------------------------------------------------- as a DDPG task
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspTask:
+    """The grasp world as a DDPG task (`wce_mjx.ddpg.Task`): `n` worlds, one-step episodes
+    (`step` grasps, scores, and puts a fresh random block of `block_ids`, default the 7
+    training blocks, uniform per episode, in every world)."""
+
+    env: GraspEnv
+    block_ids: tuple[int, ...] = blocks.TRAIN_IDS
+    action_dim: int = 3
+    critic_output: str = "probability"
+    periodic_dims: tuple[int, ...] = (2,)  # yaw: the gripper is symmetric under a half turn
+
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        s = self.env.config.camera.image_size
+        return (s, s, 4)
+
+    def reset(self, key: chex.PRNGKey, n: int) -> Any:
+        k_id, k_pose = jax.random.split(key)
+        ids = jax.random.choice(k_id, jnp.asarray(self.block_ids, jnp.int32), (n,))
+        return jax.vmap(self.env.reset)(jax.random.split(k_pose, n), ids)
+
+    def observe(self, carry: Any) -> jax.Array:
+        return jax.vmap(self.env.observe)(carry)
+
+    def step(self, carry: Any, obs: jax.Array, action: jax.Array,
+             key: chex.PRNGKey) -> tuple[Any, Transition]:
+        reward, _ = jax.vmap(self.env.grasp)(carry, action)
+        n = action.shape[0]
+        tr = Transition(obs=obs, action=action, reward=reward.astype(jnp.float32),
+                        discount=jnp.zeros((n,), jnp.float32))
+        return self.reset(key, n), tr

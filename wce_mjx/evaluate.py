@@ -15,14 +15,13 @@ Statistics, per split (train = 7 blocks, test = 11 blocks):
   (`--sl_seeds`, its seeds are DDPG's first) is paired over its seeds.
 
 Writes `experiments/results/<run>/table1.md`, `table1.json`, `table1_per_block.csv` and
-`table1_outcomes.npz` (every episode's outcome, for pairing runs: `wce_mjx.compare`).
+`table1_outcomes.npz` (every episode's outcome, for pairing runs: `wce_mjx.lab.compare`).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import math
 import sys
@@ -31,15 +30,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
-from wce_mjx import blocks, cli, search, sharding
-from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
-
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "experiments" / "results"
+from wce_mjx import blocks, cli, runs, sharding, train
+from wce_mjx.config import ConfigError, EvalConfig
+from wce_mjx.env import GraspEnv
+from wce_mjx.rollout import SEARCH_SWITCHES, Evaluator, make_episodes, split_mask
 
 PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
     "SL": (97.71, 1.11, 40.18, 2.90),
@@ -50,14 +47,6 @@ PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
 }
 APPROACHES = tuple(PAPER_TABLE1)
 FEW_EPISODES = 20  # below this many episodes per block, Table I says it is a smoke test
-SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
-
-
-def search_config(base: SearchConfig, name: str) -> SearchConfig:
-    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of preset `name`."""
-    p = search.PRESETS[name]
-    return dataclasses.replace(base, actor_init=p.actor_init, weighted=p.weighted,
-                               record_best=p.record_best)
 
 
 def ci95(p: float, n: int) -> float:
@@ -80,154 +69,11 @@ def mcnemar_exact(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
     return {"a_only": n10, "b_only": n01, "discordant": n, "p_value": p}
 
 
-# ----------------------------------------------------------------------------- episodes
-
-
-@dataclasses.dataclass(frozen=True)
-class Episodes:
-    """The evaluation set: `episodes` placements of each of the 18 blocks."""
-
-    block_ids: np.ndarray  # int32 [E] (E = 18 * episodes), block-major
-    states: Any  # env.State with leading [E]
-    obs: jax.Array  # uint8 [E, S, S, 4]
-
-
-def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] = tuple(
-        range(1, blocks.NUM_BLOCKS + 1))) -> Episodes:
-    ids = np.repeat(np.asarray(block_ids, np.int32), cfg.episodes)
-    keys = jax.random.split(jax.random.PRNGKey(cfg.placement_seed), len(ids))
-    states = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(ids))
-    obs = jax.jit(jax.vmap(env.observe))(states)
-    return Episodes(block_ids=ids, states=states, obs=obs)
-
-
-def seed_params(tree: Any, s: int) -> Any:
-    """Seed s of a parameter pytree whose leaves have a leading seed axis."""
-    return jax.tree_util.tree_map(lambda x: x[s], tree)
-
-
-def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
-    """fn over the leading axis of args in chunks of `chunk` items.
-
-    Every chunk is padded to the same size (so one compiled shape serves all) and, with a
-    device mesh, to a multiple of the device count, then split over the devices along that
-    axis (`wce_mjx.sharding`); the padding is dropped from the outputs.
-    """
-    size = min(chunk, n)
-    if mesh is not None:
-        size = sharding.pad_to(size, mesh.size)
-    outs = []
-    for lo in range(0, n, chunk):
-        hi = min(lo + chunk, n)
-        pad = size - (hi - lo)
-
-        def take(x, lo=lo, hi=hi, pad=pad):
-            x = x[lo:hi]
-            return jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) if pad else x
-
-        part = [jax.tree_util.tree_map(take, a) for a in args]
-        if mesh is not None:
-            part = sharding.shard_batch(part, mesh)
-        out = fn(*part)
-        outs.append(jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], out))
-    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
-
-
-def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
-    """Area under the ROC curve (ties count half); nan when one class is absent."""
-    score, label = np.asarray(score, np.float64), np.asarray(label) > 0.5
-    pos, neg = int(label.sum()), int((~label).sum())
-    if pos == 0 or neg == 0:
-        return float("nan")
-    _, tie, count = np.unique(score, return_inverse=True, return_counts=True)
-    ranks = (np.cumsum(count) - (count - 1) / 2)[tie]  # 1-based ranks, averaged over ties
-    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
-
-
-CPU_GRASP_BATCH = 256
-
-
-def grasp_batch(n: int) -> int:
-    """How many worlds one compiled grasp call may simulate: n, or on a CPU backend at most
-    CPU_GRASP_BATCH. On 2 CPU cores (jax 0.10.2) a vmapped grasp of 360 or 1,000 worlds hung
-    (every thread waiting, load 0) where 256 and 300 ran; outcomes do not depend on the
-    batch, so a CPU simply grasps in smaller pieces."""
-    return n if jax.default_backend() != "cpu" else min(n, CPU_GRASP_BATCH)
-
-
-def uniform_grasps(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarray]:
-    """n uniform random grasps of the task's blocks at random placements: obs uint8
-    [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time
-    (at most `grasp_batch` allows)."""
-    batch = grasp_batch(batch)
-
-    @jax.jit
-    def one(k):
-        k_reset, k_act, k_step = jax.random.split(k, 3)
-        carry = task.reset(k_reset, batch)
-        obs = task.observe(carry)
-        a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
-        return task.step(carry, obs, a, k_step)[1]
-
-    parts = [jax.device_get(one(k)) for k in jax.random.split(key, -(-n // batch))]
-    cat = lambda f: np.concatenate([getattr(p, f) for p in parts])[:n]  # noqa: E731
-    return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
-
-
-class Evaluator:
-    """Actions of each approach and the grasp outcomes, for every seed of a run."""
-
-    def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
-                 mesh: Any = None):
-        self.env, self.nets, self.params, self.cfg, self.mesh = env, nets, params, cfg, mesh
-        self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
-        self._grasp = jax.jit(jax.vmap(env.grasp))
-
-    def _policy(self, params: Any, episodes: Episodes) -> jax.Array:
-        """Actions [S, E, 3] of seed-stacked actor-architecture params."""
-        n = len(episodes.block_ids)
-        per_chunk = lambda o: jnp.swapaxes(self._actor(params, o), 0, 1)  # noqa: E731  [E', S, 3]
-        return jnp.swapaxes(chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
-                                     mesh=self.mesh), 0, 1)
-
-    def actions(self, approach: str, episodes: Episodes) -> jax.Array:
-        """Actions [S, E, 3] of `approach` on the evaluation set."""
-        cfg, n = self.cfg, len(episodes.block_ids)
-        if approach == "SL":
-            if "sl" not in self.params:
-                raise ConfigError("approach SL: the run has no SL checkpoint (train_sl=false)")
-            return self._policy(self.params["sl"], episodes)
-        actor = self._policy(self.params["actor"], episodes)
-        if approach == "DDPG":
-            return actor
-        scfg = search_config(cfg.search, approach)
-        key = jax.random.PRNGKey(cfg.search_seed)
-        out = []
-        for s in range(actor.shape[0]):
-            critic = seed_params(self.params["critic"], s)
-            a = chunked(lambda o, m, critic=critic: search.search_critic(
-                self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
-                actor[s], mesh=self.mesh)
-            out.append(a)
-        return jnp.stack(out)
-
-    def outcomes(self, actions: jax.Array, episodes: Episodes) -> np.ndarray:
-        """Rewards [S, E] (float 0/1) of grasping with actions [S, E, 3]."""
-        s, e = actions.shape[:2]
-        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
-            (s * e, *x.shape[1:])), episodes.states)
-        flat = actions.reshape(s * e, 3)
-        reward, _ = chunked(self._grasp, s * e, grasp_batch(self.cfg.grasp_chunk), states, flat,
-                             mesh=self.mesh)
-        return np.asarray(reward).reshape(s, e)
-
-
 def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
              approaches: tuple[str, ...], progress: bool = True,
              devices: int | None = None) -> dict[str, np.ndarray]:
     """Rewards [S, 18 * episodes] of every approach, on shared placements; the episode axis
     is split over `devices` devices (default: all)."""
-    from tqdm import tqdm
 
     cfg.validate()
     for a in approaches:
@@ -244,11 +90,6 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
 
 
 # ----------------------------------------------------------------------------- summaries
-
-
-def split_mask(block_ids: np.ndarray, split: str) -> np.ndarray:
-    ids = blocks.TRAIN_IDS if split == "train" else blocks.TEST_IDS
-    return np.isin(block_ids, ids)
 
 
 def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE") -> dict[str, Any]:
@@ -324,7 +165,7 @@ def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[
     """`{name}.json`, `.md`, `_per_block.csv` and, given the rewards, `{name}_outcomes.npz`."""
     out_dir.mkdir(parents=True, exist_ok=True)
     if rewards is not None:
-        save_outcomes(out_dir / f"{name}_outcomes.npz", rewards)
+        runs.save_outcomes(out_dir / f"{name}_outcomes.npz", rewards)
     (out_dir / f"{name}.json").write_text(json.dumps({"meta": meta, **summary}, indent=2))
     (out_dir / f"{name}.md").write_text(markdown)
     with (out_dir / f"{name}_per_block.csv").open("w", newline="") as f:
@@ -333,32 +174,9 @@ def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[
         w.writerows(summary["per_block"])
 
 
-def save_outcomes(path: Path, rewards: dict[str, np.ndarray]) -> None:
-    """Per-episode outcomes: each approach -> uint8 [S, E] (float32 if a reward is not 0/1),
-    and `_block_ids` int32 [E]. Two runs evaluated with the same EvalConfig (and env) share
-    the placements, so their episodes pair up index by index (`wce_mjx.compare`)."""
-    arrays = {}
-    for k, v in rewards.items():
-        v = np.asarray(v)
-        if k == "_block_ids":
-            arrays[k] = v.astype(np.int32)
-        else:
-            arrays[k] = v.astype(np.uint8) if np.isin(v, (0, 1)).all() else v.astype(np.float32)
-    np.savez_compressed(path, **arrays)
-
-
-def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
-    """The rewards written by `save_outcomes` (approach -> [S, E], `_block_ids` -> [E])."""
-    with np.load(path, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
-
-
 def load(run: str) -> tuple[Any, Any, dict[str, Any], Path]:
     """(env, nets, params, run_dir) of a trained run."""
-    from wce_mjx import train
-    from wce_mjx.env import GraspEnv
-
-    run_dir = train.resolve_run(run)
+    run_dir = runs.resolve_run(run)
     params = train.load_params(run_dir)
     cfg = params["config"]
     return GraspEnv(cfg.env), params["nets"], params, run_dir
@@ -367,10 +185,9 @@ def load(run: str) -> tuple[Any, Any, dict[str, Any], Path]:
 def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,
              trained: dict[str, list[int]] | None = None) -> dict[str, Any]:
     """Provenance of an evaluation; `trained`: {phase: [iteration reached, iterations]}."""
-    from wce_mjx.bench.report import provenance
 
     return {"run": run_dir.name, "episodes": cfg.episodes, "seeds": seeds, "wall_s": wall_s,
-            "trained": trained or {}, "eval_config": cli.to_dict(cfg), **provenance()}
+            "trained": trained or {}, "eval_config": cli.to_dict(cfg), **runs.provenance()}
 
 
 def unfinished_note(meta: dict[str, Any]) -> list[str]:
@@ -444,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarise(rewards)
     seeds = max(int(v.shape[0]) for k, v in rewards.items() if not k.startswith("_"))
     meta = meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
-    out_dir = Path(args.out) if args.out else RESULTS / run_dir.name
+    out_dir = Path(args.out) if args.out else runs.RESULTS / run_dir.name
     write_results(out_dir, "table1", summary, meta, table1_markdown(summary, meta), rewards)
     print(table1_markdown(summary, meta))
     print(f"wrote {out_dir}/table1.md, table1.json, table1_per_block.csv, table1_outcomes.npz "

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli
+from wce_mjx import blocks, cli, evaluate, runs, search
 
 
 def _plt():
@@ -81,8 +81,6 @@ def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TE
 
 def fig2(path: Path, seed: int = 0) -> dict[str, Any]:
     """Fig. 2: CE vs WCE means after one iteration on the toy step Q."""
-    from wce_mjx import search
-
     plt = _plt()
     d = search.fig2_toy(jax.random.PRNGKey(seed))
     g = np.linspace(-1, 1, 200)
@@ -138,8 +136,6 @@ def training_curves(run_dir: Path, path: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wce_mjx import evaluate, train
-
     parser = cli.ArgumentParser(prog="python -m wce_mjx.figures",
                                      description="Draw Figs. 1, 2 and the training curves of a "
                                                  "run into experiments/results/<run>/.")
@@ -153,17 +149,17 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.block <= blocks.NUM_BLOCKS:
         parser.error(f"--block: must be in 1..{blocks.NUM_BLOCKS}, got {args.block}")
     if args.run == "none":
-        out = Path(args.out or evaluate.RESULTS / "figures")
+        out = Path(args.out or runs.RESULTS / "figures")
         out.mkdir(parents=True, exist_ok=True)
         print(fig2(out / "fig2_ce_vs_wce.png"))
         return 0
     try:
-        run_dir = train.resolve_run(args.run)
+        run_dir = runs.resolve_run(args.run)
         env, nets, params, run_dir = evaluate.load(str(run_dir))
     except Exception as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    out = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
+    out = Path(args.out) if args.out else runs.RESULTS / run_dir.name
     out.mkdir(parents=True, exist_ok=True)
     critic0 = jax.tree_util.tree_map(lambda x: x[0], params["critic"])
     info = {"fig1": fig1(env, nets, critic0, out / "fig1_q_map.png", args.block),

@@ -316,7 +316,7 @@ def _check_critic(networks: Networks, critic_params: Params, obs: Any, init_mean
                          f"got {tuple(jnp.shape(obs))}")
 
 
-def critic_search(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
+def search_critic_unchecked(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
                   key: chex.PRNGKey, *, networks: Networks, config: SearchConfig,
                   factored: bool = True) -> tuple[jax.Array, jax.Array]:
     """The network path without validation or jit: for use inside other jitted code (the
@@ -333,7 +333,8 @@ def critic_search(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
     return _vmapped(q_fn, h, init_mean, key, config)
 
 
-_search_critic_jit = jax.jit(critic_search, static_argnames=("networks", "config", "factored"))
+_search_critic_jit = jax.jit(search_critic_unchecked,
+                             static_argnames=("networks", "config", "factored"))
 
 
 def search_critic(networks: Networks, critic_params: Params, obs: jax.Array,

@@ -1,15 +1,9 @@
 """`python -m wce_mjx.train` (`make train`): DDPG for all seeds in one program, then SL.
 
-A run folder `experiments/runs/<name>/` holds:
-  config.json        the resolved TrainConfig (resume reads it back)
-  metrics.jsonl      one line per chunk and seed: losses, Q, exploration success, eps, sigma, beta,
-                     wall_s (seconds since the phase started, compile included)
-  tb/                TensorBoard scalars (one writer per phase and seed)
-  checkpoints/ddpg/  Orbax checkpoints of the whole DDPG state (every checkpoint_every, at the
-  checkpoints/sl/    end, on Ctrl-C); written atomically, so `kill -9` never leaves a bad one
-  summary.json       written at the end: iterations, wall-clock per phase, final metrics
-  segments.jsonl     one line per (re)started phase: iterations from -> to, init_s, wall_s;
-                     summary's total_wall_s per phase sums them
+`build` turns a TrainConfig into compiled, seed-vmapped phases; `run_phase` is the host loop
+(progress bar, logs, checkpoints, Ctrl-C, time limit); `train` runs every phase in a run folder
+(`wce_mjx.runs` says what it holds). Evaluation during training is a callback, `progress_fn`
+(by default `wce_mjx.rollout.progress_evaluator`), not part of the training program.
 
 The host loop only draws the progress bar, logs and saves: each chunk of `chunk` iterations is
 one compiled call (`jit(vmap(lax.scan(...)))` over seeds). A resumed run continues from the
@@ -35,18 +29,25 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
-from wce_mjx import checkpoints, cli, sharding
-from wce_mjx.config import ConfigError, DDPGConfig, EnvConfig, SLConfig, TrainConfig
-
-ROOT = Path(__file__).resolve().parents[1]
-RUNS = ROOT / "experiments" / "runs"
+from wce_mjx import checkpoints, cli, ddpg, rollout, sharding, sl
+from wce_mjx.config import (
+    CameraConfig,
+    ConfigError,
+    DDPGConfig,
+    EnvConfig,
+    NetworkConfig,
+    SLConfig,
+    TrainConfig,
+)
+from wce_mjx.env import GraspEnv, GraspTask
+from wce_mjx.networks import Networks, make_networks
+from wce_mjx.runs import EXPORT, RUNS, Logger, load_config, record_segment, resolve_run
 
 
 def _smoke() -> TrainConfig:
     """Small images and batches: the whole pipeline on a laptop CPU in a few minutes."""
-    from wce_mjx.config import CameraConfig, NetworkConfig
-
     return TrainConfig(
         preset="smoke", seeds=1, chunk=32, checkpoint_every=64, eval_every=64, eval_episodes=1,
         env=EnvConfig(camera=CameraConfig(image_size=32)),
@@ -105,15 +106,14 @@ def ddpg_chunk(trainer: Any, rounds: int, seeds: int, seed_vmap: int
     return chunk
 
 
-@functools.lru_cache(maxsize=8)
-def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
-    """Env, networks and the phases of a run (nothing is compiled here; cached per config, so
-    a resumed run in the same process reuses the compiled chunks)."""
-    from wce_mjx import ddpg, sl
-    from wce_mjx.env import GraspEnv
-    from wce_mjx.networks import make_networks
-    from wce_mjx.tasks import GraspTask
+ProgressFn = Callable[[TrainConfig, GraspEnv, Networks], Callable[[Any], dict[str, np.ndarray]]]
 
+
+@functools.lru_cache(maxsize=8)
+def build(cfg: TrainConfig) -> tuple[GraspEnv, Networks, list[Phase]]:
+    """Env, networks and the phases of a run, without a progress evaluator (nothing is
+    compiled here; cached per config, so a resumed run in the same process reuses the
+    compiled chunks)."""
     cfg.validate()
     env = GraspEnv(cfg.env)
     task = GraspTask(env)
@@ -125,60 +125,13 @@ def build(cfg: TrainConfig) -> tuple[Any, Any, list[Phase]]:
     phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
                     jax.jit(ddpg_chunk(trainer, rounds, cfg.seeds, cfg.seed_vmap),
                             donate_argnums=0),
-                    ("critic_loss", "actor_loss"),
-                    progress_evaluator(cfg, env, nets) if cfg.eval_every else None)]
+                    ("critic_loss", "actor_loss"))]
     if cfg.train_sl:
         sl_trainer = sl.make_sl_trainer(cfg.sl, nets, env)
         phases.append(Phase("sl", cfg.sl.iterations, jax.jit(seeds(sl_trainer.init)),
                             jax.jit(seeds(lambda s: sl_trainer.chunk(s, cfg.chunk)),
                                     donate_argnums=0), ("sl_loss",)))
     return env, nets, phases
-
-
-PROGRESS_PLACEMENT_SEED = 31_337  # held-out placements for progress evaluation
-PROGRESS_AUC_SEED = 31_338  # uniform random grasps at other held-out placements
-
-
-def progress_evaluator(cfg: TrainConfig, env: Any, nets: Any
-                       ) -> Callable[[Any], dict[str, np.ndarray]]:
-    """state -> per-seed [S] rates on held-out placements (a placement seed that neither
-    training nor `wce_mjx.evaluate` uses): 'actor_success' and 'wce_success' (DDPG-WCE) on the
-    training blocks, 'test_actor_success' and 'test_wce_success' on the test blocks, and with
-    eval_auc_grasps > 0 'critic_auc', the critic's ROC AUC on that many uniform random grasps
-    of the training blocks (does it rank grasps it was not steered towards?)."""
-    from wce_mjx import evaluate
-    from wce_mjx.config import EvalConfig
-    from wce_mjx.tasks import GraspTask
-
-    ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
-    ev = evaluate.Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
-    q_of = jax.jit(jax.vmap(nets.critic, in_axes=(0, None, None)))  # [S, n]
-    cache: dict[str, Any] = {}
-
-    def progress(state: Any) -> dict[str, np.ndarray]:
-        if "episodes" not in cache:  # rendered on first use, not when the run is built
-            cache["episodes"] = evaluate.make_episodes(env, ecfg)  # all 18 blocks
-            if cfg.eval_auc_grasps:
-                cache["grasps"] = evaluate.uniform_grasps(
-                    GraspTask(env), jax.random.PRNGKey(PROGRESS_AUC_SEED), cfg.eval_auc_grasps,
-                    min(cfg.eval_auc_grasps, 1024))
-        episodes = cache["episodes"]
-        test = evaluate.split_mask(episodes.block_ids, "test")
-        ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
-        out = {}
-        for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE")):
-            r = ev.outcomes(ev.actions(a, episodes), episodes)  # [S, E]
-            out[f"{name}_success"] = r[:, ~test].mean(axis=1)
-            out[f"test_{name}_success"] = r[:, test].mean(axis=1)
-        if cfg.eval_auc_grasps:
-            g = cache["grasps"]
-            q = evaluate.chunked(lambda o, a: q_of(state.agent.critic, o, a).T,
-                                 len(g["reward"]), 256, g["obs"], g["action"])  # [n, S]
-            out["critic_auc"] = np.array([evaluate.roc_auc(qs, g["reward"])
-                                          for qs in np.asarray(q).T])
-        return out
-
-    return progress
 
 
 def seed_keys(cfg: TrainConfig, phase: str) -> jax.Array:
@@ -190,58 +143,6 @@ def seed_keys(cfg: TrainConfig, phase: str) -> jax.Array:
 
 
 # ----------------------------------------------------------------------------- run folder
-
-
-class Logger:
-    """metrics.jsonl + TensorBoard. On resume, drops lines past the restored iteration."""
-
-    def __init__(self, run_dir: Path):
-        self.run_dir = run_dir
-        self.path = run_dir / "metrics.jsonl"
-        self._tb: dict[str, Any] = {}
-        try:  # checked here, before any compile: a missing writer must not end a run mid-way
-            from tensorboardX import SummaryWriter
-            self._summary_writer = SummaryWriter
-        except ImportError:
-            self._summary_writer = None
-            print("warning: tensorboardX is not installed; TensorBoard scalars are not written "
-                  "(metrics.jsonl has every value)", file=sys.stderr)
-
-    def truncate(self, phase: str, iteration: int) -> None:
-        if not self.path.exists():
-            return
-        keep = []
-        for line in self.path.read_text().splitlines():
-            rec = json.loads(line)
-            mine = rec["phase"] == phase or (phase == "ddpg" and rec["phase"] == "eval")
-            if not mine or rec["iteration"] <= iteration:
-                keep.append(line)
-        self.path.write_text("".join(k + "\n" for k in keep))
-
-    def writer(self, phase: str, seed: int, purge_step: int | None = None):
-        """The TensorBoard writer of one phase and seed, or None without tensorboardX."""
-        if self._summary_writer is None:
-            return None
-        name = f"{phase}_seed{seed}"
-        if name not in self._tb:
-            self._tb[name] = self._summary_writer(str(self.run_dir / "tb" / name),
-                                                  purge_step=purge_step)
-        return self._tb[name]
-
-    def log(self, phase: str, iteration: int, seeds: list[int],
-            metrics: dict[str, np.ndarray]) -> None:
-        with self.path.open("a") as f:
-            for i, s in enumerate(seeds):
-                rec = {"phase": phase, "iteration": iteration, "seed": s,
-                       **{k: float(v[i]) for k, v in metrics.items()}}
-                f.write(json.dumps(rec) + "\n")
-                w = self.writer(phase, s)
-                for k, v in (metrics.items() if w is not None else ()):
-                    w.add_scalar(f"{phase}/{k}", float(v[i]), iteration)
-
-    def close(self) -> None:
-        for w in self._tb.values():
-            w.close()
 
 
 class _Interrupt:
@@ -279,8 +180,6 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
     With a device mesh, the seed axis of the state is split over its devices. Past `deadline`
     (a time.time() value) the phase saves a checkpoint after the current chunk and stops.
     """
-    from tqdm import tqdm
-
     ckpt_dir = run_dir / "checkpoints" / phase.name
     keys = seed_keys(cfg, phase.name)
     seeds = [cfg.seed + i for i in range(cfg.phase_seeds(phase.name))]
@@ -360,29 +259,24 @@ def progress_line(name: str, it: int, total: int, wall_s: float, done: int,
             f"ETA {int(eta // 60)}m{int(eta % 60):02d}s; {vals}")
 
 
-def record_segment(run_dir: Path, phase: str, s: dict[str, Any]) -> float:
-    """Append one run_phase segment (iterations start -> end, init_s, wall_s) to
-    segments.jsonl and return the phase's total seconds over all its segments so far: a run
-    stopped and resumed (even on another machine) still reports its whole wall-clock. A
-    segment that did nothing (the phase was already done) is not written."""
-    path = run_dir / "segments.jsonl"
-    if s["iteration"] > s["start_iteration"] or s["init_s"] > 0:
-        with path.open("a") as f:
-            f.write(json.dumps({"phase": phase, "start_iteration": s["start_iteration"],
-                                "iteration": s["iteration"], "init_s": s["init_s"],
-                                "wall_s": s["wall_s"],
-                                "date": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
-    rows = [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
-    return float(sum(r["init_s"] + r["wall_s"] for r in rows if r["phase"] == phase))
+@functools.lru_cache(maxsize=8)
+def progress_of(cfg: TrainConfig, progress_fn: ProgressFn) -> Callable[[Any], dict]:
+    """progress_fn(cfg, env, nets) over the run's own env and networks (cached, so a resumed
+    run in the same process reuses the compiled evaluation)."""
+    env, nets, _ = build(cfg)
+    return progress_fn(cfg, env, nets)
 
 
 def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
-          devices: int | None = None, time_limit_s: float | None = None) -> dict:
+          devices: int | None = None, time_limit_s: float | None = None,
+          progress_fn: ProgressFn | None = rollout.progress_evaluator) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
 
     devices: how many devices share the seeds (default: the most that divide cfg.seeds).
     time_limit_s: stop (with a checkpoint, resumable) after the first chunk that ends past
     this many seconds from now.
+    progress_fn: (cfg, env, nets) -> the DDPG phase's evaluator (state -> per-seed rates
+    [S]), logged as phase "eval" every cfg.eval_every iterations; None evaluates nothing.
     """
     deadline = None if time_limit_s is None else time.time() + time_limit_s
     cfg.validate()
@@ -392,6 +286,10 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     if not cfg_path.exists():
         cfg_path.write_text(json.dumps(cli.to_dict(cfg), indent=2))
     _, _, phases = build(cfg)
+    if progress_fn is not None and cfg.eval_every:
+        progress = progress_of(cfg, progress_fn)
+        phases = [dataclasses.replace(p, progress=progress) if p.name == "ddpg" else p
+                  for p in phases]
     logger = Logger(run_dir)
     summary: dict[str, Any] = {"run": str(run_dir), "preset": cfg.preset, "seeds": cfg.seeds,
                                "devices": [str(d) for d in (mesh.devices.ravel() if mesh
@@ -413,41 +311,6 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
         logger.close()
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-# Fields added with a default other than what runs written before them did: such a run
-# resumes (and is evaluated) with the behaviour it was trained with, not the new default.
-PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0.0},
-                       "net": {"critic": "paper", "actor": "paper"}}
-
-
-def load_config(run_dir: Path) -> TrainConfig:
-    path = run_dir / "config.json"
-    if not path.exists():
-        raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
-    data = json.loads(path.read_text())
-    for section, fields in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
-        for field, value in fields.items():
-            data.setdefault(section, {}).setdefault(field, value)
-    return cli.from_dict(TrainConfig, data)
-
-
-def resolve_run(name: str) -> Path:
-    """A run folder from a name under experiments/runs/, a path, or 'latest'."""
-    if name == "latest":
-        runs = sorted((p for p in RUNS.glob("*") if (p / "config.json").exists()),
-                      key=lambda p: p.stat().st_mtime)
-        if not runs:
-            raise ConfigError(f"no runs under {RUNS}")
-        return runs[-1]
-    p = Path(name)
-    for cand in (p, RUNS / name):
-        if (cand / "config.json").exists():
-            return cand
-    raise ConfigError(f"run folder {name!r} not found (looked in . and {RUNS})")
-
-
-EXPORT = "export"  # run-folder subfolder with the final parameters alone (no replay, no optimiser)
 
 
 def _params_of(phase: str, state: Any) -> dict[str, Any]:

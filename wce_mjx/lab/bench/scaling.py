@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from wce_mjx import sharding
-from wce_mjx.bench.report import DEFAULT_OUT, record
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 
 def _median_time(fn, reps: int) -> float:
@@ -48,7 +48,7 @@ def grasp_rate(devices: int, worlds: int, reps: int) -> tuple[float, float]:
 
 def train_config(seeds: int, quick: bool) -> Any:
     """DDPG of the paper preset with `seeds` seeds (no SL); --quick: the small CPU config."""
-    from wce_mjx.bench.train import base_config
+    from wce_mjx.lab.bench.train import base_config
 
     return dataclasses.replace(base_config(quick), seeds=seeds, train_sl=False)
 
@@ -57,7 +57,7 @@ def train_rate(devices: int, seeds: int, quick: bool, reps: int) -> tuple[float,
     from wce_mjx import train
 
     cfg = train_config(seeds, quick)
-    from wce_mjx.bench.train import time_phase
+    from wce_mjx.lab.bench.train import time_phase
 
     _, _, phases = train.build(cfg)
     keys = train.seed_keys(cfg, "ddpg")

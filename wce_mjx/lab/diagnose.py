@@ -1,4 +1,4 @@
-"""`python -m wce_mjx.diagnose --run RUN`: why a trained DDPG agent does (not) grasp.
+"""`python -m wce_mjx.lab.diagnose --run RUN`: why a trained DDPG agent does (not) grasp.
 
 Table I says *whether* the actor and the searches succeed; this says what the networks do,
 on placements of the training blocks (the same placement seed as `wce_mjx.evaluate`, so no
@@ -13,7 +13,7 @@ new information about the test blocks is used to choose anything):
   the positive rate the replay starts from;
 - ranking: with `--critic-auc N`, each seed's critic scored on N uniform random grasps at new
   placements of the training blocks (ROC AUC, log loss against the base rate's), the measure
-  `wce_mjx.probe` uses, so that DDPG's critic and the probe's can be compared.
+  `wce_mjx.lab.probe` uses, so that DDPG's critic and the probe's can be compared.
 Writes diagnose.json and diagnose.md into --out (default experiments/results/<run>/).
 """
 
@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate
+from wce_mjx import blocks, cli, evaluate, rollout, runs
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.ddpg import saturated_share
 
@@ -77,15 +77,15 @@ def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
     """Each seed's critic (params with a leading seed axis) on n uniform random grasps of the
     training blocks at placements drawn from `key`: probe.critic_scores (ROC AUC, ...), plus the
     grasps' successes. The base rate is those grasps' own success rate."""
-    from wce_mjx import probe
-    from wce_mjx.tasks import GraspTask
+    from wce_mjx.env import GraspTask
+    from wce_mjx.lab import probe
 
-    data = evaluate.uniform_grasps(GraspTask(env), key, n, min(batch, n))
+    data = rollout.uniform_grasps(GraspTask(env), key, n, min(batch, n))
     q_of = jax.jit(lambda p, obs, a: probe.critic_q(nets, p, obs, a))
     base = float(data["reward"].mean())
     out = []
     for s in range(jax.tree_util.tree_leaves(critics)[0].shape[0]):
-        q = probe.predict(q_of, evaluate.seed_params(critics, s), data)
+        q = probe.predict(q_of, rollout.seed_params(critics, s), data)
         out.append({**probe.critic_scores(q, data["reward"], base),
                     "successes": int(data["reward"].sum())})
     return out
@@ -129,7 +129,7 @@ def markdown(report: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = cli.ArgumentParser(
-        prog="python -m wce_mjx.diagnose",
+        prog="python -m wce_mjx.lab.diagnose",
         description="What a trained run's actor and critic do on placements of the training "
                     "blocks (saturation, Q levels, whether the critic's ranking finds the "
                     "block), and optionally the success of uniform random grasps per block. "
@@ -164,15 +164,15 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     t0 = time.time()
     ecfg = EvalConfig(episodes=args.episodes)
-    episodes = evaluate.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+    episodes = rollout.make_episodes(env, ecfg, blocks.TRAIN_IDS)
     com = episodes.states.pose[:, :2]
     key = jax.random.PRNGKey(args.seed)
     report_fn = jax.jit(lambda actor, critic: networks_report(
         nets, actor, critic, episodes.obs, com, env.config.workspace_half, key, args.samples))
     seeds = []
     for s in range(jax.tree_util.tree_leaves(params["actor"])[0].shape[0]):
-        seeds.append(jax.device_get(report_fn(evaluate.seed_params(params["actor"], s),
-                                              evaluate.seed_params(params["critic"], s))))
+        seeds.append(jax.device_get(report_fn(rollout.seed_params(params["actor"], s),
+                                              rollout.seed_params(params["critic"], s))))
     seeds = [{k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in r.items()}
              for r in seeds]
     report: dict[str, Any] = {
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   jax.random.fold_in(key, 2), args.collect_batch)
         report["meta"]["critic_auc_grasps"] = args.critic_auc
     report["meta"]["wall_s"] = time.time() - t0
-    out = Path(args.out) if args.out else evaluate.RESULTS / run_dir.name
+    out = Path(args.out) if args.out else runs.RESULTS / run_dir.name
     out.mkdir(parents=True, exist_ok=True)
     (out / "diagnose.json").write_text(json.dumps(report, indent=2))
     text = markdown(report)

@@ -1,9 +1,5 @@
-"""Tasks that DDPG (`wce_mjx.ddpg.Task`) trains on: grasping, and gymnax's Pendulum-v1.
-
-A task owns `n` parallel worlds as a pytree `carry` and exposes pure, batched
-`reset / observe / step`. Grasping episodes are one step long: `step` grasps, scores, and
-puts a fresh random block (training blocks only) in every world.
-"""
+"""gymnax's Pendulum-v1 as a DDPG task (`wce_mjx.ddpg.Task`): the DDPG core checked on a
+peer environment nobody here wrote (tests/test_ddpg.py)."""
 
 from __future__ import annotations
 
@@ -14,40 +10,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from wce_mjx import blocks
 from wce_mjx.replay import Transition
-
-
-@dataclasses.dataclass(frozen=True)
-class GraspTask:
-    """One-step grasping on `block_ids` (default: the 7 training blocks), uniform per episode."""
-
-    env: Any  # wce_mjx.env.GraspEnv
-    block_ids: tuple[int, ...] = blocks.TRAIN_IDS
-    action_dim: int = 3
-    critic_output: str = "probability"
-    periodic_dims: tuple[int, ...] = (2,)  # yaw: the gripper is symmetric under a half turn
-
-    @property
-    def obs_shape(self) -> tuple[int, ...]:
-        s = self.env.config.camera.image_size
-        return (s, s, 4)
-
-    def reset(self, key: chex.PRNGKey, n: int) -> Any:
-        k_id, k_pose = jax.random.split(key)
-        ids = jax.random.choice(k_id, jnp.asarray(self.block_ids, jnp.int32), (n,))
-        return jax.vmap(self.env.reset)(jax.random.split(k_pose, n), ids)
-
-    def observe(self, carry: Any) -> jax.Array:
-        return jax.vmap(self.env.observe)(carry)
-
-    def step(self, carry: Any, obs: jax.Array, action: jax.Array,
-             key: chex.PRNGKey) -> tuple[Any, Transition]:
-        reward, _ = jax.vmap(self.env.grasp)(carry, action)
-        n = action.shape[0]
-        tr = Transition(obs=obs, action=action, reward=reward.astype(jnp.float32),
-                        discount=jnp.zeros((n,), jnp.float32))
-        return self.reset(key, n), tr
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +28,7 @@ class PendulumTask:
     periodic_dims: tuple[int, ...] = ()
 
     def _env(self):
-        import gymnax  # test extra: imported only where Pendulum is used
+        import gymnax  # a test extra
 
         return gymnax.make("Pendulum-v1")
 

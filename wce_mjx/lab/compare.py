@@ -1,4 +1,4 @@
-"""`python -m wce_mjx.compare`: evaluated runs side by side (issue 7, search inside training).
+"""`python -m wce_mjx.lab.compare`: evaluated runs side by side (issue 7, search inside training).
 
 Each run is given as `LABEL=RESULTS_DIR`: a folder written by `wce_mjx.evaluate` (table1.json
 and table1_outcomes.npz) and the run's metrics.jsonl, found in RESULTS_DIR (the experiment
@@ -41,9 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import cli, evaluate
+from wce_mjx import cli, evaluate, rollout, runs
 
-RUNS = evaluate.ROOT / "experiments" / "runs"
+RUNS = runs.ROOT / "experiments" / "runs"
 PAIRED = ("DDPG-WCE", "DDPG")  # approaches of each run tested against the reference's WCE
 EXECUTION_ONLY = ("search_chunk", "grasp_chunk")  # eval fields that do not change outcomes
 
@@ -76,7 +76,7 @@ def load_run(label: str, results: Path, metrics: Path | None = None,
     cfg_path = metrics.parent / "config.json"
     config = json.loads(cfg_path.read_text()) if cfg_path.exists() else None
     return {"label": label, "results": str(results), "metrics": str(metrics), "meta": meta,
-            "outcomes": evaluate.load_outcomes(npz), "records": recs, "config": config}
+            "outcomes": runs.load_outcomes(npz), "records": recs, "config": config}
 
 
 def check_pairable(runs: list[dict[str, Any]]) -> None:
@@ -153,10 +153,10 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "seeds": r["meta"].get("seeds"), "trained": r["meta"].get("trained", {}),
             "search_in_training": _train_field(r, "search_in_training"),
             "distill_weight": _train_field(r, "distill_weight"),
-            "splits": {s: {a: rates(r["outcomes"][a], evaluate.split_mask(ids, s))
+            "splits": {s: {a: rates(r["outcomes"][a], rollout.split_mask(ids, s))
                            for a in names} for s in ("train", "test")}}
         for split in ("train", "test"):
-            m = evaluate.split_mask(ids, split)
+            m = rollout.split_mask(ids, split)
             base = ref["outcomes"]["DDPG-WCE"][:, m]
             out["paired"][split][r["label"]] = {
                 a: paired(r["outcomes"][a][:, m], base) for a in PAIRED
@@ -401,7 +401,7 @@ def _pairs(items: list[str], what: str) -> list[tuple[str, Path]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = cli.ArgumentParser(
-        prog="python -m wce_mjx.compare",
+        prog="python -m wce_mjx.lab.compare",
         description="Compare evaluated runs (e.g. the search_in_training modes) against a "
                     "reference run on the same evaluation episodes: success per run and "
                     "approach with paired McNemar tests and rate differences against the "

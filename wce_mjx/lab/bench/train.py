@@ -18,8 +18,8 @@ from typing import Any
 
 import jax
 
-from wce_mjx.bench.report import DEFAULT_OUT, record
 from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, NetworkConfig, SLConfig, TrainConfig
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 
 def time_chunks(chunk: Any, state: Any, reps: int) -> tuple[Any, float]:
@@ -63,9 +63,8 @@ def _variant(cfg: TrainConfig, reps: int) -> list[dict[str, Any]]:
 
 def _pieces(cfg: TrainConfig) -> tuple[Any, Any, Any]:
     from wce_mjx import ddpg
-    from wce_mjx.env import GraspEnv
+    from wce_mjx.env import GraspEnv, GraspTask
     from wce_mjx.networks import make_networks
-    from wce_mjx.tasks import GraspTask
 
     task = GraspTask(GraspEnv(cfg.env))
     nets = make_networks(cfg.net, task.obs_shape, 3, env=cfg.env)

@@ -29,8 +29,8 @@ import mujoco
 import numpy as np
 
 from wce_mjx import blocks, render
-from wce_mjx.bench.report import DEFAULT_OUT, record
 from wce_mjx.config import CameraConfig
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 GRIPPER_GROUP = 3  # geom group of the stand-in gripper geom, excluded from every ray cast
 SCENE_BLOCK = 18  # I3x2

@@ -1,7 +1,7 @@
-"""`python -m wce_mjx.probe`: can the paper's critic learn grasp success from random grasps?
+"""`python -m wce_mjx.lab.probe`: can the paper's critic learn grasp success from random grasps?
 
 DDPG's critic starts from what the prefill and the early, nearly uniform exploration give it:
-random grasps, about 1% of which succeed (`wce_mjx.diagnose --random-grasps`). This probe
+random grasps, about 1% of which succeed (`wce_mjx.lab.diagnose --random-grasps`). This probe
 takes DDPG's loop out of the question: it collects `grasps` uniform random grasps on the
 training blocks, trains the critic alone on them (BCE, Adam + L2, uniform minibatches, the
 DDPG defaults), and scores it every `eval_every` updates on `heldout` other random grasps:
@@ -27,7 +27,7 @@ import optax
 
 from wce_mjx import cli
 from wce_mjx.config import ConfigError, EnvConfig, NetworkConfig
-from wce_mjx.evaluate import roc_auc, uniform_grasps
+from wce_mjx.rollout import roc_auc, uniform_grasps
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,10 +41,11 @@ class ProbeConfig:
     lr: float = 1e-3
     l2: float = 1e-4
     eval_every: int = 500
-    # share of each minibatch drawn from the successful grasps (0 = uniform minibatches, the
-    # data as it comes; 0.5 = half successes): does the critic fail for want of positives?
-    positive_share: float = 0.0
-    # worlds simulated at once (on a CPU at most evaluate.CPU_GRASP_BATCH: larger batches hung)
+    # share of each minibatch drawn uniformly from the successful grasps (0 = uniform
+    # minibatches, the data as it comes; 0.5 = half successes): does the critic fail for want
+    # of positives? (Unlike the replay's `positive_share`, no prioritized replay here.)
+    success_share: float = 0.0
+    # worlds simulated at once (on a CPU at most rollout.CPU_GRASP_BATCH: larger batches hung)
     collect_batch: int = 2_048
     seed: int = 0
     env: EnvConfig = EnvConfig()
@@ -62,8 +63,8 @@ class ProbeConfig:
             raise ConfigError(f"lr: must be > 0, got {self.lr}")
         if not self.l2 >= 0:
             raise ConfigError(f"l2: must be >= 0, got {self.l2}")
-        if not 0.0 <= self.positive_share < 1.0:
-            raise ConfigError(f"positive_share: must be in [0, 1), got {self.positive_share}")
+        if not 0.0 <= self.success_share < 1.0:
+            raise ConfigError(f"success_share: must be in [0, 1), got {self.success_share}")
         self.env.validate()
         self.net.validate()
 
@@ -96,9 +97,8 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
 
     from wce_mjx.ddpg import adam_l2
-    from wce_mjx.env import GraspEnv
+    from wce_mjx.env import GraspEnv, GraspTask
     from wce_mjx.networks import make_networks
-    from wce_mjx.tasks import GraspTask
 
     cfg.validate()
     task = GraspTask(GraspEnv(cfg.env))
@@ -113,7 +113,7 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
     tx = adam_l2(cfg.lr, cfg.l2)
     data = jax.device_put(train)
     pos_idx = jnp.asarray(np.flatnonzero(train["reward"] > 0.5))
-    n_pos = int(round(cfg.positive_share * cfg.batch_size)) if pos_idx.size else 0
+    n_pos = int(round(cfg.success_share * cfg.batch_size)) if pos_idx.size else 0
 
     def loss_fn(p, obs, a, y):
         logit = nets.q_logit_from_features(p, nets.features(p, obs), a)
@@ -158,7 +158,7 @@ def markdown(rep: dict[str, Any], meta: dict[str, Any]) -> str:
              f"card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}; images "
              f"{c['env']['camera']['image_size']}; batch {c['batch_size']}; lr {c['lr']}; "
              f"l2 {c['l2']}; successes per minibatch "
-             f"{'as drawn' if not c.get('positive_share') else c['positive_share']}.", "",
+             f"{'as drawn' if not c.get('success_share') else c['success_share']}.", "",
              "| updates | train AUC | held-out AUC | held-out log loss (base rate) | "
              "held-out mean Q |", "|---|---|---|---|---|"]
     for r in rep["curve"]:
@@ -169,10 +169,10 @@ def markdown(rep: dict[str, Any], meta: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wce_mjx.bench.report import provenance
+    from wce_mjx.runs import provenance
 
     parser = cli.ArgumentParser(
-        prog="python -m wce_mjx.probe",
+        prog="python -m wce_mjx.lab.probe",
         description="Train the paper's critic alone on uniform random grasps of the training "
                     "blocks and score it on held-out random grasps (ROC AUC, log loss): can it "
                     "learn where grasps succeed from the data DDPG starts with?")

@@ -1,11 +1,11 @@
-"""`python -m wce_mjx.bench` (`make bench`): run benchmarks, save JSON, rebuild BENCHMARKS.md.
+"""`python -m wce_mjx.lab.bench` (`make bench`): run benchmarks, save JSON, rebuild BENCHMARKS.md.
 
-    python -m wce_mjx.bench                 # every benchmark, full size (meant for one GPU)
-    python -m wce_mjx.bench --quick         # small sizes: a smoke test of the benchmarks on a CPU
-    python -m wce_mjx.bench world camera    # a subset
-    python -m wce_mjx.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
-    python -m wce_mjx.bench profile         # where a training chunk's device time goes
-    python -m wce_mjx.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
+    python -m wce_mjx.lab.bench                 # every benchmark, full size (meant for one GPU)
+    python -m wce_mjx.lab.bench --quick         # small sizes: a smoke test on a CPU
+    python -m wce_mjx.lab.bench world camera    # a subset
+    python -m wce_mjx.lab.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
+    python -m wce_mjx.lab.bench profile         # where a training chunk's device time goes
+    python -m wce_mjx.lab.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
 Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
 commit; BENCHMARKS.md's generated section is rebuilt from every JSON file there.
@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 
 from wce_mjx import cli
-from wce_mjx.bench import report
+from wce_mjx.lab.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
 # by name only: multi-GPU scaling; training time breakdown; a profiler trace of the chunks
@@ -29,7 +29,7 @@ EXTRA = ("scaling", "overhead", "profile")
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(prog="python -m wce_mjx.bench", description=__doc__,
+    parser = cli.ArgumentParser(prog="python -m wce_mjx.lab.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("names", nargs="*", choices=[*NAMES, *EXTRA, []], default=[],
                         help=f"benchmarks to run (default: {', '.join(NAMES)}; also "
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.time()
         print(f"== bench {name} ({'quick' if args.quick else 'full'}) -> {out}", flush=True)
         try:
-            importlib.import_module(f"wce_mjx.bench.{name}").run(args.quick, out)
+            importlib.import_module(f"wce_mjx.lab.bench.{name}").run(args.quick, out)
         except Exception:  # one failing benchmark must not lose the others' results
             traceback.print_exc()
             failed.append(name)

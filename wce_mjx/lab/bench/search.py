@@ -34,8 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from wce_mjx import search as S
-from wce_mjx.bench.report import DEFAULT_OUT, record
 from wce_mjx.config import CameraConfig, EnvConfig, NetworkConfig, SearchConfig
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 from wce_mjx.networks import Networks, Params, make_networks
 
 

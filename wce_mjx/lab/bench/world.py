@@ -29,7 +29,7 @@ from mujoco import rollout
 
 from wce_mjx import blocks
 from wce_mjx import env as E
-from wce_mjx.bench.report import DEFAULT_OUT, record
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 BLOCK = 3  # I3
 REPS = 3

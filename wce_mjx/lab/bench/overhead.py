@@ -8,7 +8,7 @@ The `train` benchmark found the whole DDPG chunk slower than its two halves time
   sim:  collecting num_envs grasps (render + actor + MJX episode) for num_envs 200 and 400
         and 1 and 5 seeds (is the episode latency-bound? `train` has num_envs 32).
 Rows: part, ms (per call), ms_per_iter where it applies.
-`python -m wce_mjx.bench overhead [--quick]`; XLA_FLAGS may be set to compare compiler options.
+`python -m wce_mjx.lab.bench overhead [--quick]`; XLA_FLAGS may be set to compare compiler options.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from typing import Any
 
 import jax
 
-from wce_mjx.bench.report import DEFAULT_OUT, record
-from wce_mjx.bench.train import _pieces, _synthetic_state, base_config, collect_fn, time_call
 from wce_mjx.config import TrainConfig
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
+from wce_mjx.lab.bench.train import _pieces, _synthetic_state, base_config, collect_fn, time_call
 
 
 def _median(fn: Any, arg: Any, reps: int) -> float:
@@ -58,9 +58,8 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
 def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
     """SL chunk vs one iteration vs its pieces; one DDPG update alone vs num_envs in a scan."""
     from wce_mjx import sl
-    from wce_mjx.env import GraspEnv
+    from wce_mjx.env import GraspEnv, GraspTask
     from wce_mjx.networks import make_networks
-    from wce_mjx.tasks import GraspTask
 
     cg = {"conv_grad": base.net.conv_grad}
     # --- SL: chunk vs one iteration vs its pieces

@@ -7,52 +7,15 @@ from every JSON file, so the numbers in the markdown always come from a saved me
 
 from __future__ import annotations
 
-import datetime
 import json
-import os
-import platform
-import subprocess
 from pathlib import Path
 from typing import Any
 
-import jax
+from wce_mjx.runs import RESULTS, ROOT, provenance
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_OUT = ROOT / "experiments" / "results" / "bench"
-BEGIN = "<!-- BEGIN GENERATED (python -m wce_mjx.bench --markdown) -->"
+DEFAULT_OUT = RESULTS / "bench"
+BEGIN = "<!-- BEGIN GENERATED (python -m wce_mjx.lab.bench --markdown) -->"
 END = "<!-- END GENERATED -->"
-
-
-def commit() -> str:
-    """The repo's commit: $WCE_COMMIT (set by device runs, which carry no .git) or git."""
-    if os.environ.get("WCE_COMMIT"):
-        return os.environ["WCE_COMMIT"]
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT,
-                             capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return out + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def card() -> str:
-    """The accelerator JAX runs on (e.g. 'NVIDIA H100 80GB HBM3'), or the CPU and its cores."""
-    d = jax.devices()[0]
-    if d.platform == "cpu":
-        return f"CPU {platform.processor() or platform.machine()} x{os.cpu_count()} cores"
-    return f"{d.device_kind} x{jax.device_count()}"
-
-
-def provenance() -> dict[str, Any]:
-    return {
-        "card": card(),
-        "date": datetime.date.today().isoformat(),
-        "commit": commit(),
-        "jax": jax.__version__,
-        "host_cpus": os.cpu_count(),
-    }
 
 
 def record(name: str, rows: list[dict[str, Any]], out: Path = DEFAULT_OUT) -> Path:

@@ -18,7 +18,7 @@ per phase and seed count):
 - top: the 25 kernels (or CPU ops) with the most time, ms per iteration and count;
 - threads: every traced thread of the device process, with event count and total ms, so that
   a trace whose layout differs from the one assumed here can still be read.
-`python -m wce_mjx.bench profile [--quick]` -> profile.json.
+`python -m wce_mjx.lab.bench profile [--quick]` -> profile.json.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from typing import Any
 
 import jax
 
-from wce_mjx.bench.report import DEFAULT_OUT, record
-from wce_mjx.bench.train import base_config, time_chunks
+from wce_mjx.lab.bench.report import DEFAULT_OUT, record
+from wce_mjx.lab.bench.train import base_config, time_chunks
 
 SCOPES = ("collect", "update", "sl_batch", "sl_update")
 

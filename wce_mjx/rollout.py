@@ -1,0 +1,225 @@
+"""Episodes and the evaluator: what every approach does on a fixed set of block placements.
+
+`make_episodes` draws the placements (one key for the whole set: every approach, seed and run
+evaluated with the same EvalConfig sees the same ones), `Evaluator` turns an approach (SL, DDPG,
+or a search over the critic) into actions [S, E, 3] for every seed and grasps with them.
+`progress_evaluator` is the callback training calls every `eval_every` iterations
+(`wce_mjx.train.train(progress_fn=...)`); `uniform_grasps` and `roc_auc` measure a critic on
+grasps nobody steered it towards. Table I and its statistics are `wce_mjx.evaluate`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wce_mjx import blocks, search, sharding
+from wce_mjx.config import ConfigError, EvalConfig, SearchConfig, TrainConfig
+from wce_mjx.env import GraspEnv, GraspTask
+from wce_mjx.networks import Networks
+
+SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
+
+
+def search_config(base: SearchConfig, name: str) -> SearchConfig:
+    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of preset `name`."""
+    p = search.PRESETS[name]
+    return dataclasses.replace(base, actor_init=p.actor_init, weighted=p.weighted,
+                               record_best=p.record_best)
+
+
+# ----------------------------------------------------------------------------- episodes
+
+
+@dataclasses.dataclass(frozen=True)
+class Episodes:
+    """The evaluation set: `episodes` placements of each of the 18 blocks."""
+
+    block_ids: np.ndarray  # int32 [E] (E = 18 * episodes), block-major
+    states: Any  # env.State with leading [E]
+    obs: jax.Array  # uint8 [E, S, S, 4]
+
+
+def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] = tuple(
+        range(1, blocks.NUM_BLOCKS + 1))) -> Episodes:
+    ids = np.repeat(np.asarray(block_ids, np.int32), cfg.episodes)
+    keys = jax.random.split(jax.random.PRNGKey(cfg.placement_seed), len(ids))
+    states = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(ids))
+    obs = jax.jit(jax.vmap(env.observe))(states)
+    return Episodes(block_ids=ids, states=states, obs=obs)
+
+
+def seed_params(tree: Any, s: int) -> Any:
+    """Seed s of a parameter pytree whose leaves have a leading seed axis."""
+    return jax.tree_util.tree_map(lambda x: x[s], tree)
+
+
+def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
+    """fn over the leading axis of args in chunks of `chunk` items.
+
+    Every chunk is padded to the same size (so one compiled shape serves all) and, with a
+    device mesh, to a multiple of the device count, then split over the devices along that
+    axis (`wce_mjx.sharding`); the padding is dropped from the outputs.
+    """
+    size = min(chunk, n)
+    if mesh is not None:
+        size = sharding.pad_to(size, mesh.size)
+    outs = []
+    for lo in range(0, n, chunk):
+        hi = min(lo + chunk, n)
+        pad = size - (hi - lo)
+
+        def take(x, lo=lo, hi=hi, pad=pad):
+            x = x[lo:hi]
+            return jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]) if pad else x
+
+        part = [jax.tree_util.tree_map(take, a) for a in args]
+        if mesh is not None:
+            part = sharding.shard_batch(part, mesh)
+        out = fn(*part)
+        outs.append(jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], out))
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
+
+
+def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
+    """Area under the ROC curve (ties count half); nan when one class is absent."""
+    score, label = np.asarray(score, np.float64), np.asarray(label) > 0.5
+    pos, neg = int(label.sum()), int((~label).sum())
+    if pos == 0 or neg == 0:
+        return float("nan")
+    _, tie, count = np.unique(score, return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(count) - (count - 1) / 2)[tie]  # 1-based ranks, averaged over ties
+    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
+
+
+CPU_GRASP_BATCH = 256
+
+
+def grasp_batch(n: int) -> int:
+    """How many worlds one compiled grasp call may simulate: n, or on a CPU backend at most
+    CPU_GRASP_BATCH. On 2 CPU cores (jax 0.10.2) a vmapped grasp of 360 or 1,000 worlds hung
+    (every thread waiting, load 0) where 256 and 300 ran; outcomes do not depend on the
+    batch, so a CPU simply grasps in smaller pieces."""
+    return n if jax.default_backend() != "cpu" else min(n, CPU_GRASP_BATCH)
+
+
+def uniform_grasps(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, np.ndarray]:
+    """n uniform random grasps of the task's blocks at random placements: obs uint8
+    [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time
+    (at most `grasp_batch` allows)."""
+    batch = grasp_batch(batch)
+
+    @jax.jit
+    def one(k):
+        k_reset, k_act, k_step = jax.random.split(k, 3)
+        carry = task.reset(k_reset, batch)
+        obs = task.observe(carry)
+        a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
+        return task.step(carry, obs, a, k_step)[1]
+
+    parts = [jax.device_get(one(k)) for k in jax.random.split(key, -(-n // batch))]
+    cat = lambda f: np.concatenate([getattr(p, f) for p in parts])[:n]  # noqa: E731
+    return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
+
+
+class Evaluator:
+    """Actions of each approach and the grasp outcomes, for every seed of a run."""
+
+    def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
+                 mesh: Any = None):
+        self.env, self.nets, self.params, self.cfg, self.mesh = env, nets, params, cfg, mesh
+        self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
+        self._grasp = jax.jit(jax.vmap(env.grasp))
+
+    def _policy(self, params: Any, episodes: Episodes) -> jax.Array:
+        """Actions [S, E, 3] of seed-stacked actor-architecture params."""
+        n = len(episodes.block_ids)
+        per_chunk = lambda o: jnp.swapaxes(self._actor(params, o), 0, 1)  # noqa: E731  [E', S, 3]
+        return jnp.swapaxes(chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
+                                     mesh=self.mesh), 0, 1)
+
+    def actions(self, approach: str, episodes: Episodes) -> jax.Array:
+        """Actions [S, E, 3] of `approach` on the evaluation set."""
+        cfg, n = self.cfg, len(episodes.block_ids)
+        if approach == "SL":
+            if "sl" not in self.params:
+                raise ConfigError("approach SL: the run has no SL checkpoint (train_sl=false)")
+            return self._policy(self.params["sl"], episodes)
+        actor = self._policy(self.params["actor"], episodes)
+        if approach == "DDPG":
+            return actor
+        scfg = search_config(cfg.search, approach)
+        key = jax.random.PRNGKey(cfg.search_seed)
+        out = []
+        for s in range(actor.shape[0]):
+            critic = seed_params(self.params["critic"], s)
+            a = chunked(lambda o, m, critic=critic: search.search_critic(
+                self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
+                actor[s], mesh=self.mesh)
+            out.append(a)
+        return jnp.stack(out)
+
+    def outcomes(self, actions: jax.Array, episodes: Episodes) -> np.ndarray:
+        """Rewards [S, E] (float 0/1) of grasping with actions [S, E, 3]."""
+        s, e = actions.shape[:2]
+        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
+            (s * e, *x.shape[1:])), episodes.states)
+        flat = actions.reshape(s * e, 3)
+        reward, _ = chunked(self._grasp, s * e, grasp_batch(self.cfg.grasp_chunk), states, flat,
+                             mesh=self.mesh)
+        return np.asarray(reward).reshape(s, e)
+
+
+def split_mask(block_ids: np.ndarray, split: str) -> np.ndarray:
+    ids = blocks.TRAIN_IDS if split == "train" else blocks.TEST_IDS
+    return np.isin(block_ids, ids)
+
+
+# ----------------------------------------------------------------------------- during training
+
+
+PROGRESS_PLACEMENT_SEED = 31_337  # held-out placements for progress evaluation
+PROGRESS_AUC_SEED = 31_338  # uniform random grasps at other held-out placements
+
+
+def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
+                       ) -> Callable[[Any], dict[str, np.ndarray]]:
+    """state -> per-seed [S] rates on held-out placements (a placement seed that neither
+    training nor `wce_mjx.evaluate` uses): 'actor_success' and 'wce_success' (DDPG-WCE) on the
+    training blocks, 'test_actor_success' and 'test_wce_success' on the test blocks, and with
+    eval_auc_grasps > 0 'critic_auc', the critic's ROC AUC on that many uniform random grasps
+    of the training blocks (does it rank grasps it was not steered towards?)."""
+    ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
+    ev = Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
+    q_of = jax.jit(jax.vmap(nets.critic, in_axes=(0, None, None)))  # [S, n]
+    cache: dict[str, Any] = {}
+
+    def progress(state: Any) -> dict[str, np.ndarray]:
+        if "episodes" not in cache:  # rendered on first use, not when the run is built
+            cache["episodes"] = make_episodes(env, ecfg)  # all 18 blocks
+            if cfg.eval_auc_grasps:
+                cache["grasps"] = uniform_grasps(
+                    GraspTask(env), jax.random.PRNGKey(PROGRESS_AUC_SEED), cfg.eval_auc_grasps,
+                    min(cfg.eval_auc_grasps, 1024))
+        episodes = cache["episodes"]
+        test = split_mask(episodes.block_ids, "test")
+        ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
+        out = {}
+        for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE")):
+            r = ev.outcomes(ev.actions(a, episodes), episodes)  # [S, E]
+            out[f"{name}_success"] = r[:, ~test].mean(axis=1)
+            out[f"test_{name}_success"] = r[:, test].mean(axis=1)
+        if cfg.eval_auc_grasps:
+            g = cache["grasps"]
+            q = chunked(lambda o, a: q_of(state.agent.critic, o, a).T,
+                                 len(g["reward"]), 256, g["obs"], g["action"])  # [n, S]
+            out["critic_auc"] = np.array([roc_auc(qs, g["reward"])
+                                          for qs in np.asarray(q).T])
+        return out
+
+    return progress

@@ -1,0 +1,201 @@
+"""Run folders and what is saved in them: where runs and results live, a run's config, its
+logs (metrics.jsonl, TensorBoard, segments.jsonl), per-episode outcomes, and the provenance
+(card, date, commit) stamped on every result.
+
+A run folder `experiments/runs/<name>/` holds:
+  config.json        the resolved TrainConfig (resume reads it back)
+  metrics.jsonl      one line per chunk and seed: losses, Q, exploration success, eps, sigma, beta,
+                     wall_s (seconds since the phase started, compile included); phase "eval"
+                     lines hold the progress evaluations
+  tb/                TensorBoard scalars (one writer per phase and seed)
+  checkpoints/ddpg/  Orbax checkpoints of the whole DDPG state (every checkpoint_every, at the
+  checkpoints/sl/    end, on Ctrl-C); written atomically, so `kill -9` never leaves a bad one
+  export/            the final parameters alone (`python -m wce_mjx.train --export`)
+  summary.json       written at the end: iterations, wall-clock per phase, final metrics
+  segments.jsonl     one line per (re)started phase: iterations from -> to, init_s, wall_s;
+                     summary's total_wall_s per phase sums them
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from wce_mjx import cli
+from wce_mjx.config import ConfigError, TrainConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "experiments" / "runs"
+RESULTS = ROOT / "experiments" / "results"
+EXPORT = "export"  # run-folder subfolder with the final parameters alone (no replay, no optimiser)
+
+
+# ----------------------------------------------------------------------------- config
+
+
+# Fields added with a default other than what runs written before them did: such a run
+# resumes (and is evaluated) with the behaviour it was trained with, not the new default.
+PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0.0},
+                       "net": {"critic": "paper", "actor": "paper"}}
+
+
+def load_config(run_dir: Path) -> TrainConfig:
+    path = run_dir / "config.json"
+    if not path.exists():
+        raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
+    data = json.loads(path.read_text())
+    for section, fields in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
+        for field, value in fields.items():
+            data.setdefault(section, {}).setdefault(field, value)
+    return cli.from_dict(TrainConfig, data)
+
+
+def resolve_run(name: str) -> Path:
+    """A run folder from a name under experiments/runs/, a path, or 'latest'."""
+    if name == "latest":
+        runs = sorted((p for p in RUNS.glob("*") if (p / "config.json").exists()),
+                      key=lambda p: p.stat().st_mtime)
+        if not runs:
+            raise ConfigError(f"no runs under {RUNS}")
+        return runs[-1]
+    p = Path(name)
+    for cand in (p, RUNS / name):
+        if (cand / "config.json").exists():
+            return cand
+    raise ConfigError(f"run folder {name!r} not found (looked in . and {RUNS})")
+
+
+# ----------------------------------------------------------------------------- logs
+
+
+class Logger:
+    """metrics.jsonl + TensorBoard. On resume, drops lines past the restored iteration."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = run_dir
+        self.path = run_dir / "metrics.jsonl"
+        self._tb: dict[str, Any] = {}
+        try:  # checked here, before any compile: a missing writer must not end a run mid-way
+            from tensorboardX import SummaryWriter
+            self._summary_writer = SummaryWriter
+        except ImportError:
+            self._summary_writer = None
+            print("warning: tensorboardX is not installed; TensorBoard scalars are not written "
+                  "(metrics.jsonl has every value)", file=sys.stderr)
+
+    def truncate(self, phase: str, iteration: int) -> None:
+        if not self.path.exists():
+            return
+        keep = []
+        for line in self.path.read_text().splitlines():
+            rec = json.loads(line)
+            mine = rec["phase"] == phase or (phase == "ddpg" and rec["phase"] == "eval")
+            if not mine or rec["iteration"] <= iteration:
+                keep.append(line)
+        self.path.write_text("".join(k + "\n" for k in keep))
+
+    def writer(self, phase: str, seed: int, purge_step: int | None = None):
+        """The TensorBoard writer of one phase and seed, or None without tensorboardX."""
+        if self._summary_writer is None:
+            return None
+        name = f"{phase}_seed{seed}"
+        if name not in self._tb:
+            self._tb[name] = self._summary_writer(str(self.run_dir / "tb" / name),
+                                                  purge_step=purge_step)
+        return self._tb[name]
+
+    def log(self, phase: str, iteration: int, seeds: list[int],
+            metrics: dict[str, np.ndarray]) -> None:
+        with self.path.open("a") as f:
+            for i, s in enumerate(seeds):
+                rec = {"phase": phase, "iteration": iteration, "seed": s,
+                       **{k: float(v[i]) for k, v in metrics.items()}}
+                f.write(json.dumps(rec) + "\n")
+                w = self.writer(phase, s)
+                for k, v in (metrics.items() if w is not None else ()):
+                    w.add_scalar(f"{phase}/{k}", float(v[i]), iteration)
+
+    def close(self) -> None:
+        for w in self._tb.values():
+            w.close()
+
+
+def record_segment(run_dir: Path, phase: str, s: dict[str, Any]) -> float:
+    """Append one run_phase segment (iterations start -> end, init_s, wall_s) to
+    segments.jsonl and return the phase's total seconds over all its segments so far: a run
+    stopped and resumed (even on another machine) still reports its whole wall-clock. A
+    segment that did nothing (the phase was already done) is not written."""
+    path = run_dir / "segments.jsonl"
+    if s["iteration"] > s["start_iteration"] or s["init_s"] > 0:
+        with path.open("a") as f:
+            f.write(json.dumps({"phase": phase, "start_iteration": s["start_iteration"],
+                                "iteration": s["iteration"], "init_s": s["init_s"],
+                                "wall_s": s["wall_s"],
+                                "date": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
+    rows = [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
+    return float(sum(r["init_s"] + r["wall_s"] for r in rows if r["phase"] == phase))
+
+
+# ----------------------------------------------------------------------------- results
+
+
+def save_outcomes(path: Path, rewards: dict[str, np.ndarray]) -> None:
+    """Per-episode outcomes: each approach -> uint8 [S, E] (float32 if a reward is not 0/1),
+    and `_block_ids` int32 [E]. Two runs evaluated with the same EvalConfig (and env) share
+    the placements, so their episodes pair up index by index (`wce_mjx.lab.compare`)."""
+    arrays = {}
+    for k, v in rewards.items():
+        v = np.asarray(v)
+        if k == "_block_ids":
+            arrays[k] = v.astype(np.int32)
+        else:
+            arrays[k] = v.astype(np.uint8) if np.isin(v, (0, 1)).all() else v.astype(np.float32)
+    np.savez_compressed(path, **arrays)
+
+
+def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
+    """The rewards written by `save_outcomes` (approach -> [S, E], `_block_ids` -> [E])."""
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def commit() -> str:
+    """The repo's commit: $WCE_COMMIT (set by device runs, which carry no .git) or git."""
+    if os.environ.get("WCE_COMMIT"):
+        return os.environ["WCE_COMMIT"]
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def card() -> str:
+    """The accelerator JAX runs on (e.g. 'NVIDIA H100 80GB HBM3'), or the CPU and its cores."""
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"CPU {platform.processor() or platform.machine()} x{os.cpu_count()} cores"
+    return f"{d.device_kind} x{jax.device_count()}"
+
+
+def provenance() -> dict[str, Any]:
+    return {
+        "card": card(),
+        "date": datetime.date.today().isoformat(),
+        "commit": commit(),
+        "jax": jax.__version__,
+        "host_cpus": os.cpu_count(),
+    }
