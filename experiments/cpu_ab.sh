@@ -14,17 +14,16 @@
 #   AB=share:               --ddpg.positive_share 0.5 with the paper's 1,024-grasp replay vs a
 #                           4,096 one (holds every grasp of the run), both as AB=l2's A
 #                           (its preact0.01 arm is the share-0 baseline) -> results/cpu-share/
-#                           (measured with importance weights towards uniform, which undid the
-#                           oversampling; replay.py since 1f55b5b weights towards the
-#                           class-balanced distribution)
+#                           (its results predate the replay's current importance weights:
+#                           README "Results", Fourth)
 #   AB=balanced:            AB=share's two arms again at the current code (weights that keep
 #                           the rebalancing) -> results/cpu-share-balanced/
 #   AB=balanced-rep:        positive_share 0 vs 0.5 (1,024 replay), both as AB=balanced's arms,
 #                           at training seed $SEED (default 1): a replicate of the two
 #                           seed-0 results -> results/cpu-share-balanced-seed$SEED/
-# Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md}: greedy-phase success
-# of the collected grasps (after the schedules end) with an exact two-sided Fisher test, and
-# the actors' saturation.
+# Each writes {A,B}/diagnose.* and metrics.jsonl, and summary.{json,md} (wce_mjx.lab.ab):
+# greedy-phase success of the collected grasps (after the schedules end) with an exact
+# two-sided Fisher test, and the actors' saturation.
 # DIAG_ARGS is appended to diagnose (e.g. "--critic-auc 1000 --collect-batch 250").
 #   usage: [AB=objective|preact|workspace|l2|share|balanced|balanced-rep] [SEED=1]
 #          bash experiments/cpu_ab.sh [--skip-train]
@@ -66,39 +65,8 @@ for i in 0 1; do
     small_run "cpu-ab-$name" 3200 "${common[@]}" ${flags[$i]}
   fi
   # shellcheck disable=SC2086
-  $PY -m wce_mjx.diagnose --run "cpu-ab-$name" --out "$RES/$name" --episodes 30 ${DIAG_ARGS:-}
+  $PY -m wce_mjx.lab.diagnose --run "cpu-ab-$name" --out "$RES/$name" --episodes 30 ${DIAG_ARGS:-}
   cp "experiments/runs/cpu-ab-$name/metrics.jsonl" "$RES/$name/"
 done
-$PY - "$RES" "${names[@]}" "$AB" <<'PYEOF'
-import json, math, sys
-from pathlib import Path
-res, names, ab = Path(sys.argv[1]), sys.argv[2:4], sys.argv[4]
-def fisher(a, n1, b, n2):  # two-sided exact test of a/n1 vs b/n2
-    k, n = a + b, n1 + n2
-    p = lambda x: math.comb(n1, x) * math.comb(n2, k - x) / math.comb(n, k)
-    obs = p(a)
-    return sum(p(x) for x in range(max(0, k - n2), min(k, n1) + 1) if p(x) <= obs * (1 + 1e-9))
-out, rows = {}, []
-for obj in names:
-    recs = [json.loads(l) for l in (res / obj / "metrics.jsonl").read_text().splitlines()]
-    recs = [r for r in recs if r["phase"] == "ddpg"]
-    late = [r for r in recs if r["iteration"] > 1280]  # schedules ended: eps 0.05
-    n = 320 * len(late)  # 320 grasps per logged chunk
-    s = round(sum(r["explore_reward"] * 320 for r in late))
-    diag = json.loads((res / obj / "diagnose.json").read_text())["seeds"][0]
-    out[obj] = {"late_grasps": n, "late_successes": s, "late_rate": s / n,
-                "saturated_final": recs[-1]["actor_saturated"], **diag}
-a, b = out[names[0]], out[names[1]]
-out["fisher_p"] = fisher(a["late_successes"], a["late_grasps"], b["late_successes"], b["late_grasps"])
-(res / "summary.json").write_text(json.dumps(out, indent=2))
-lines = [f"| {'actor_objective' if ab == 'objective' else 'variant'} | collected-grasp success, iterations 1,281-3,200 | actor saturated "
-         "(diagnose) | actor / best-uniform / uniform distance to COM (m) |", "|---|---|---|---|"]
-for obj in names:
-    o = out[obj]
-    lines.append(f"| {obj} | {o['late_successes']}/{o['late_grasps']} = {100*o['late_rate']:.2f}% | "
-                 f"{100*o['actor_saturated']:.0f}% | {o['actor_dist_to_com_m']:.3f} / "
-                 f"{o['best_uniform_dist_to_com_m']:.3f} / {o['uniform_dist_to_com_m']:.3f} |")
-lines.append(f"\nFisher exact test, two-sided: p = {out['fisher_p']:.3g}.")
-(res / "summary.md").write_text("\n".join(lines) + "\n")
-print("\n".join(lines))
-PYEOF
+label=variant; [ "$AB" = objective ] && label=actor_objective
+$PY -m wce_mjx.lab.ab compare "$RES" "${names[@]}" --label "$label"

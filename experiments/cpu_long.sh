@@ -17,25 +17,6 @@ if [ "${1:-}" != --skip-train ]; then
   small_run "$RUN" 9600 --env.camera.fovy_deg 24 --ddpg.actor_preact_l2 0.01 --seed "$SEED" \
     --ddpg.positive_share 0.5
 fi
-$PY -m wce_mjx.diagnose --run "$RUN" --out "$RES" --episodes 30 ${DIAG_ARGS:---critic-auc 1000 --collect-batch 250}
+$PY -m wce_mjx.lab.diagnose --run "$RUN" --out "$RES" --episodes 30 ${DIAG_ARGS:---critic-auc 1000 --collect-batch 250}
 cp "experiments/runs/$RUN/metrics.jsonl" "$RES/"
-$PY - "$RES" <<'PYEOF'
-import json, sys
-from pathlib import Path
-res = Path(sys.argv[1])
-recs = [json.loads(l) for l in (res / "metrics.jsonl").read_text().splitlines()]
-recs = [r for r in recs if r["phase"] == "ddpg"]
-rows = []
-for lo in range(1280, 9600, 1600):  # schedules end at 1,280; windows of 1,600 iterations
-    w = [r for r in recs if lo < r["iteration"] <= lo + 1600]
-    n = 320 * len(w)
-    s = round(sum(r["explore_reward"] * 320 for r in w))
-    rows.append({"iterations": [lo + 1, min(lo + 1600, 9600)], "grasps": n, "successes": s,
-                 "rate": s / n if n else float("nan")})
-(res / "windows.json").write_text(json.dumps(rows, indent=2))
-lines = ["| iterations | collected-grasp success |", "|---|---|"]
-lines += [f"| {r['iterations'][0]:,}-{r['iterations'][1]:,} | {r['successes']}/{r['grasps']} = "
-          f"{100 * r['rate']:.2f}% |" for r in rows]
-(res / "windows.md").write_text("\n".join(lines) + "\n")
-print("\n".join(lines))
-PYEOF
+$PY -m wce_mjx.lab.ab windows "$RES" --late-after 1280 --width 1600
