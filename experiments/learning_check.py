@@ -26,7 +26,6 @@ Arms (--arms, comma-separated): see ARMS below. A finished arm is not run again 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -36,6 +35,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from wce_mjx import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 # the scaled-down paper run: what every arm shares
@@ -123,9 +124,10 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                epilog="Arms: " + "; ".join(f"{k}: {' '.join(v)}"
-                                                            for k, v in ARMS.items()))
+    p = cli.ArgumentParser(prog="python experiments/learning_check.py",
+                           description=__doc__.split("\n\n")[0],
+                           epilog="Arms: " + "; ".join(f"{k}: {' '.join(v)}"
+                                                       for k, v in ARMS.items()))
     p.add_argument("--arms", default="default", help="comma-separated arms (default: default)")
     p.add_argument("--seeds", default="0", help="comma-separated training seeds")
     p.add_argument("--iterations", type=int, default=3200,
