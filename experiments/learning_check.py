@@ -53,6 +53,8 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     "glimpse-probability": [*G16, *PROB],
     "paper": ["--net.critic", "paper", *PROB],  # the paper's networks and plain DDPG
     "glimpse-coord": [*G16, "--net.actor", "coord", *PROB],
+    "coord": [*G16, "--net.actor", "coord"],  # the defaults with a CoordConv actor
+    "spatial": [*G16, "--net.actor", "spatial"],  # the defaults with a spatial-softmax actor
     "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7",
              *PROB],
     "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9",

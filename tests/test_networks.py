@@ -206,3 +206,39 @@ def test_coord_actor_and_fmap_critic():
     assert h.shape == (2, 16, 16, 4)
     a = jnp.zeros((7, 3))
     assert nets.q_from_pre(critic, nets.head_pre(critic, h)[0], a).shape == (7,)
+
+
+def test_spatial_actor_reads_out_where_its_features_are():
+    """The spatial-softmax actor's features are expected positions in action coordinates: the
+    map cells' coordinates are the pixel coordinates averaged over each cell, every keypoint
+    lies inside the map's coordinate range, and a channel that fires at one spot alone (a
+    sharp softmax) reads out that spot's coordinates."""
+    env = EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24))
+    xy = networks.action_coords(env)
+    cells = networks.map_coords(env, 2)
+    assert cells.shape == (16, 16, 2)
+    np.testing.assert_allclose(cells[3, 5], xy[6:8, 10:12].mean(axis=(0, 1)), rtol=1e-6)
+    cfg = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,), actor="spatial",
+                        fmap_strides=(1, 2))
+    nets = make_networks(cfg, (32, 32, 4), 3, env=env)
+    actor, _ = nets.init(jax.random.PRNGKey(0))
+    obs = jax.random.randint(jax.random.PRNGKey(1), (5, 32, 32, 4), 0, 256).astype(jnp.uint8)
+    kp = nets.trunk.apply(actor["trunk"], obs)
+    assert kp.shape == (5, 8)  # (a0, a1) of each of the 4 channels
+    lo, hi = cells.reshape(-1, 2).min(0), cells.reshape(-1, 2).max(0)
+    pts = np.asarray(kp).reshape(5, 4, 2)
+    assert np.all(pts >= lo - 1e-6) and np.all(pts <= hi + 1e-6)
+    # one bright pixel block in an otherwise black image, a cold softmax: the channel that
+    # sees it (the last conv's response there dominates) points at it
+    img = np.zeros((1, 32, 32, 4), np.uint8)
+    img[0, 20:22, 8:10] = 255
+    sharp = jax.tree_util.tree_map(lambda x: x, actor["trunk"])
+    sharp["params"]["log_temperature"] = jnp.full((4,), -8.0)
+    got = np.asarray(nets.trunk.apply(sharp, jnp.asarray(img))).reshape(4, 2)
+    target = cells[10, 4]
+    assert np.min(np.linalg.norm(got - target, axis=1)) < 0.25
+    g = jax.grad(lambda p: jnp.sum(nets.actor(p, obs)))(actor)
+    assert float(jnp.abs(g["trunk"]["params"]["log_temperature"]).sum()) > 0
+    assert nets.actor(actor, obs).shape == (5, 3)
+    with pytest.raises(ValueError, match="need"):
+        make_networks(cfg, (32, 32, 4), 3)  # no env: it cannot place its keypoints

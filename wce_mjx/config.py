@@ -86,7 +86,7 @@ class EnvConfig:
 
 
 CRITICS = ("paper", "glimpse", "fmap")  # NetworkConfig.critic
-ACTORS = ("paper", "coord")  # NetworkConfig.actor
+ACTORS = ("paper", "coord", "spatial")  # NetworkConfig.actor
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,12 +106,16 @@ class NetworkConfig:
     # image centred on the grasp and turned with it (what lies between the fingers); "fmap" =
     # a conv feature map once per state, FC layers on a turned patch of it at the grasp
     critic: str = "glimpse"
-    actor: str = "paper"  # "paper", or "coord": two more input channels, the (x, y) action
-    #                       coordinates of the table point under each pixel (CoordConv)
+    # the actor's input: "paper"; "coord": two more input channels, the (x, y) action
+    # coordinates of the table point under each pixel (CoordConv); "spatial": a spatial
+    # softmax over a fully convolutional map (fmap_strides), each channel read out as where
+    # its feature is, in action coordinates (Levine et al., 2016)
+    actor: str = "paper"
     crop_m: float = 0.24  # glimpse / fmap: side of the square around the grasp, m
     crop_px: int = 40  # glimpse: samples per side (40 ~ the 128 px image's own resolution)
     crop_z: float = 0.05  # height of the plane the crop is projected from (block tops), m
-    fmap_strides: tuple[int, ...] = (1, 2, 1, 1)  # fmap: stride of each conv of its trunk
+    # fmap critic / spatial actor: the stride of each conv of their fully convolutional trunk
+    fmap_strides: tuple[int, ...] = (1, 2, 1, 1)
     patch_px: int = 7  # fmap: samples per side of the patch of the feature map
     compute_dtype: str = "float32"  # "float32" or "bfloat16" (params stay float32)
     # how the conv layers' gradients are built: "explicit" writes both as canonical
@@ -140,8 +144,9 @@ class NetworkConfig:
         _check(self.crop_px >= 2, f"{prefix}.crop_px", f"must be >= 2, got {self.crop_px}")
         _check(self.crop_z >= 0 and math.isfinite(self.crop_z), f"{prefix}.crop_z",
                f"must be >= 0 m, got {self.crop_z}")
-        _check(self.critic != "fmap" or (len(self.fmap_strides) == len(self.channels)
-                                         and all(s >= 1 for s in self.fmap_strides)),
+        _check((self.critic != "fmap" and self.actor != "spatial")
+               or (len(self.fmap_strides) == len(self.channels)
+                   and all(s >= 1 for s in self.fmap_strides)),
                f"{prefix}.fmap_strides",
                f"must be one stride >= 1 per conv layer ({len(self.channels)}), "
                f"got {self.fmap_strides}")

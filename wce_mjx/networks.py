@@ -16,8 +16,10 @@ sampled action only what depends on the action. The critics (`NetworkConfig.crit
   (`GlimpseHead`). Q depends only on what lies between the fingers, as the physics does.
 - "fmap": features = a conv feature map [H, W, C] (`MapTrunk`, strides fmap_strides); the
   head samples a turned patch_px x patch_px patch of it at the grasp, then FC (`PatchHead`).
-The actor is the paper's (`actor="paper"`) or the paper's with two CoordConv channels
-(`actor="coord"`: the action coordinates (x, y) of the table point under each pixel).
+The actor is the paper's (`actor="paper"`), the paper's with two CoordConv channels
+(`actor="coord"`: the action coordinates (x, y) of the table point under each pixel), or a
+spatial-softmax actor (`actor="spatial"`: a fully convolutional map, each channel's expected
+position in action coordinates, then the FC layers).
 
 Critic output kinds:
 - "probability" (grasping): the head returns a logit; Q = sigmoid(logit) is the predicted
@@ -266,6 +268,38 @@ class MapTrunk(nn.Module):
         return x.astype(jnp.float32)
 
 
+def map_coords(env: EnvConfig, stride: int) -> np.ndarray:
+    """f32[S', S', 2]: action_coords averaged over each stride x stride block of pixels, i.e.
+    at the centre of each cell of a feature map S' = S / stride (exact: an overhead pinhole
+    maps the table plane affinely onto the image)."""
+    xy = action_coords(env)
+    s = xy.shape[0] // stride
+    return xy[:s * stride, :s * stride].reshape(s, stride, s, stride, 2).mean(axis=(1, 3))
+
+
+class KeypointTrunk(nn.Module):
+    """uint8 [..., S, S, C] -> f32 [..., 2 * channels[-1]]: a spatial softmax (Levine et al.,
+    2016) over each channel of a fully convolutional map (`MapTrunk`), read out as the
+    expected action coordinates (a0, a1) of the table point under it: where each feature is,
+    in the units the actor answers in. Each channel has a learned temperature."""
+
+    env: EnvConfig
+    channels: Sequence[int]
+    kernels: Sequence[int]
+    strides: Sequence[int]
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        fm = MapTrunk(self.channels, self.kernels, self.strides, self.dtype)(obs)
+        h, w, c = fm.shape[-3:]
+        xy = jnp.asarray(map_coords(self.env, math.prod(self.strides))[:h, :w].reshape(-1, 2))
+        log_t = self.param("log_temperature", nn.initializers.zeros_init(), (c,), jnp.float32)
+        p = jax.nn.softmax(fm.reshape((*fm.shape[:-3], h * w, c)) / jnp.exp(log_t), axis=-2)
+        kp = jnp.einsum("...nc,nd->...cd", p, xy)  # [..., C, 2]
+        return kp.reshape((*kp.shape[:-2], 2 * c))
+
+
 class PatchHead(nn.Module):
     """Critic head on (feature maps [..., H, W, C] or one [H, W, C], a [..., 3]) -> logit
     [..., 1]: a patch_px x patch_px patch of the map on the grasp-aligned square (bilinear,
@@ -479,12 +513,16 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
         if config.crop_z >= env.camera.height:
             raise ValueError(f"net.crop_z: must lie below the camera ({env.camera.height} m), "
                              f"got {config.crop_z}")
-    if len(obs_shape) == 3:
-        trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                                     config.conv_grad,
-                                     env if config.actor == "coord" else None)
+    if len(obs_shape) == 3 and config.actor == "spatial":
+        trunk: nn.Module = KeypointTrunk(env, tuple(config.channels), tuple(config.kernels),
+                                         tuple(config.fmap_strides), dtype)
         paper_trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride,
                                            dtype, config.conv_grad)
+    elif len(obs_shape) == 3:
+        trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
+                          config.conv_grad, env if config.actor == "coord" else None)
+        paper_trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
+                                config.conv_grad)
     elif len(obs_shape) == 1:
         trunk = paper_trunk = FlatTrunk()
     else:
