@@ -14,7 +14,9 @@ project's own commands:
 
 and writes learning_check.{md,json} under --out: per arm the critic's AUC, the success of
 the actor, of the critic alone and of DDPG-WCE on training and test blocks, the collected-
-grasp success of the last 1,600 iterations and the training wall-clock.
+grasp success of the last 1,600 iterations and the training wall-clock; each arm's folder
+keeps its Table I files and metrics.jsonl, so `python -m wce_mjx.lab.compare` pairs arms
+episode by episode (same placements).
 
     python experiments/learning_check.py                        # the defaults, seed 0
     python experiments/learning_check.py --arms default,paper   # beside the paper's networks
@@ -86,6 +88,7 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
                     "--approaches", ",".join(APPROACHES), "--out", str(res)], check=True,
                    cwd=ROOT)
+    shutil.copy(run_dir / "metrics.jsonl", res / "metrics.jsonl")  # for wce_mjx.lab.compare
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
     evals = [r for r in recs if r["phase"] == "eval"]
     last = [r for r in recs if r["phase"] == "ddpg" and r["iteration"] > iterations // 2]
