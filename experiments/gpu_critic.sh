@@ -10,7 +10,9 @@
 #                                              # search benchmark of every critic
 # Progress evaluations every 5,000 iterations (20 held-out placements per block, train and
 # test blocks, and the critic's ROC AUC on 2,000 uniform random grasps). Extra train flags
-# pass through to a fresh run (e.g. --net.critic paper with RUN=critic-paper).
+# pass through to a fresh run (e.g. --net.critic paper with RUN=critic-paper). EVAL_ARGS is
+# appended to the evaluations (e.g. EVAL_ARGS="--episodes 1" with --preset smoke: a CPU
+# smoke test of the whole call).
 # With $OUT set (device calls): $OUT/card.txt, $OUT/progress/ (the log as it comes), the run's
 # parts ($OUT/run.tgz.part-*), the results ($OUT/paper.tar.gz) and $OUT/search.json.
 set -euo pipefail
@@ -33,7 +35,9 @@ case "$stage" in
     bash "$(dirname "$0")/reproduce.sh" train --seeds 1 --sl_seeds 1 --train_sl false \
       --eval_auc_grasps 2000 --time-limit "$minutes" "$@"
     source "$(dirname "$0")/lib.sh"
-    $PY -m wce_mjx.evaluate --run "$RUN" --out "$RES" --approaches DDPG,CE,DDPG-CE,DDPG-WCE
+    # shellcheck disable=SC2086
+    $PY -m wce_mjx.evaluate --run "$RUN" --out "$RES" --approaches DDPG,CE,DDPG-CE,DDPG-WCE \
+      ${EVAL_ARGS:-}
     $PY -m wce_mjx.figures --run "$RUN" --out "$RES"
     if [ -n "${OUT:-}" ]; then tar -czf "$OUT/results.tgz" "$RES"; fi ;;
   eval)
