@@ -65,6 +65,11 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # explore is cheap on a CPU, distill and both run a search per update
     **{f"search-{m}": [*G16, "--ddpg.search_in_training", m]
        for m in ("explore", "distill", "both")},
+    # distill with a search 5.7x cheaper (34 critic evaluations a state instead of 195), so
+    # that a CPU runs it in ~20 minutes: a proxy for "distill", not the same arm
+    "search-distill-lite": [*G16, "--ddpg.search_in_training", "distill",
+                            "--ddpg.train_search.population", "16",
+                            "--ddpg.train_search.iterations", "2"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 
