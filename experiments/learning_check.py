@@ -93,7 +93,8 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
                     "--approaches", ",".join(APPROACHES), "--out", str(res)], check=True,
                    cwd=ROOT)
-    shutil.copy(run_dir / "metrics.jsonl", res / "metrics.jsonl")  # for wce_mjx.lab.compare
+    for f in ("metrics.jsonl", "config.json"):  # for wce_mjx.lab.compare
+        shutil.copy(run_dir / f, res / f)
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
     evals = [r for r in recs if r["phase"] == "eval"]
     last = [r for r in recs if r["phase"] == "ddpg" and r["iteration"] > iterations // 2]
