@@ -34,12 +34,18 @@ def fisher_exact(a: int, n1: int, b: int, n2: int) -> float:
                         if p(x) <= observed * (1 + 1e-9)))
 
 
-def late_success(metrics: Path, late_after: int,
+def records(metrics: Path) -> list[dict[str, Any]]:
+    """The lines of a run's metrics.jsonl."""
+    return [json.loads(x) for x in metrics.read_text().splitlines()]
+
+
+def late_success(metrics: Path | list[dict[str, Any]], late_after: int,
                  until: float = math.inf) -> tuple[int, int]:
     """(successes, grasps) collected by DDPG in the chunks that end after iteration
     `late_after` and at most at `until`, from the per-chunk mean `explore_reward` and the
-    grasps per chunk (the iterations between log lines: one grasp per iteration)."""
-    recs = [json.loads(x) for x in metrics.read_text().splitlines()]
+    grasps per chunk (the iterations between log lines: one grasp per iteration).
+    `metrics`: the metrics.jsonl file or its `records`."""
+    recs = records(metrics) if isinstance(metrics, Path) else metrics
     recs = [r for r in recs if r["phase"] == "ddpg"]
     successes = grasps = 0
     for prev, r in zip([{"iteration": 0}, *recs], recs, strict=False):
@@ -54,9 +60,9 @@ def summarise(res: Path, arms: list[str], label: str = "variant",
               late_after: int = 1280) -> tuple[dict[str, Any], str]:
     out: dict[str, Any] = {}
     for arm in arms:
-        s, n = late_success(res / arm / "metrics.jsonl", late_after)
-        last = [json.loads(x) for x in (res / arm / "metrics.jsonl").read_text().splitlines()
-                if json.loads(x)["phase"] == "ddpg"][-1]
+        recs = records(res / arm / "metrics.jsonl")
+        s, n = late_success(recs, late_after)
+        last = [r for r in recs if r["phase"] == "ddpg"][-1]
         diag = json.loads((res / arm / "diagnose.json").read_text())["seeds"][0]
         out[arm] = {"late_grasps": n, "late_successes": s, "late_rate": s / max(n, 1),
                     "saturated_final": last.get("actor_saturated"), **diag}
@@ -78,10 +84,11 @@ def summarise(res: Path, arms: list[str], label: str = "variant",
 
 def windows(metrics: Path, late_after: int, width: int) -> tuple[list[dict[str, Any]], str]:
     """Collected-grasp success per `width` iterations after `late_after`."""
-    end = max(json.loads(x)["iteration"] for x in metrics.read_text().splitlines())
+    recs = records(metrics)
+    end = max(r["iteration"] for r in recs)
     rows = []
     for lo in range(late_after, end, width):
-        s, n = late_success(metrics, lo, lo + width)
+        s, n = late_success(recs, lo, lo + width)
         rows.append({"iterations": [lo + 1, min(lo + width, end)], "grasps": n,
                      "successes": s, "rate": s / n if n else float("nan")})
     lines = ["| iterations | collected-grasp success |", "|---|---|"]

@@ -43,7 +43,7 @@ import numpy as np
 
 from wce_mjx import cli, evaluate, rollout, runs
 
-RUNS = runs.ROOT / "experiments" / "runs"
+RUNS = runs.RUNS
 PAIRED = ("DDPG-WCE", "DDPG")  # approaches of each run tested against the reference's WCE
 EXECUTION_ONLY = ("search_chunk", "grasp_chunk")  # eval fields that do not change outcomes
 
