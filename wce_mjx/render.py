@@ -24,6 +24,15 @@ What is rendered (`render_boxes`)
     and agrees with `mj_ray` (same origin and direction, the gripper's geom group excluded) to
     ~1e-6 m on every pixel in tests/test_render.py (tolerance 1e-4 m). The camera must lie
     outside every box (a box containing the camera is not drawn).
+    Optionally P convex polytopes (convex parts of mesh objects; slot count static), each
+    given as F world-frame half-space planes (nx, ny, nz, d), unit outward normal n, a point x
+    inside iff n . x <= d for all F rows (`hull_planes`, `place_hulls`; rows (0, 0, 0, 1) pad
+    a hull to F, `pad_planes`). Per pixel and hull: t_enter = max of (d - n . o) / (n . dir)
+    over planes facing the ray, t_exit = min over the others, a parallel plane rejects the ray
+    iff o lies outside it; hit iff t_enter <= t_exit and t_enter >= 0, shaded by the entering
+    plane's normal, coloured as a block. Tie order over everything: table, boxes 0 .. K - 1,
+    hulls 0 .. P - 1 (`geom` = K + p for hull p). Same camera rule: it must lie outside every
+    hull.
 
 Shading
     Lambert with an oblique key light KEY_LIGHT (from +x, -y, above, weight 0.6), a weaker fill
@@ -40,7 +49,7 @@ Depth channel (`observation`)
     top = 170; one gray level is 0.59 mm. No hit (inf) maps to 0.
 
 Batching: every function here renders one world; `jax.vmap` over a leading world axis of the
-box arrays (see bench/camera.py for throughput). All float32.
+box (and hull) arrays (see bench/camera.py for throughput). All float32.
 """
 
 from __future__ import annotations
@@ -53,6 +62,7 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import trimesh
 
 from wce_mjx.config import CameraConfig
 
@@ -161,9 +171,66 @@ def face_shade(normal: tuple[float, float, float]) -> float:
     return float(AMBIENT + KEY_W * nl[0] + FILL_W * nl[1])
 
 
+def hull_planes(vertices: np.ndarray) -> np.ndarray:
+    """Planes float32[F, 4] (nx, ny, nz, d) of the convex hull of points float[V, 3] (m).
+
+    n is the unit outward normal, a point x is inside iff n . x <= d for every row; coplanar
+    triangles of the hull are merged into one plane (a cube gives 6 rows). Host-side (numpy).
+    """
+    v = np.asarray(vertices, np.float64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices: expected shape (V, 3), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("vertices: must be finite")
+    if v.shape[0] < 4:
+        raise ValueError(f"vertices: need >= 4 non-coplanar points, got {v.shape[0]} points")
+    c = v - v.mean(axis=0)
+    sv = np.linalg.svd(c, compute_uv=False)
+    if sv[2] <= 1e-9 * max(sv[0], 1e-300):
+        raise ValueError("vertices: need >= 4 non-coplanar points (all points are coplanar "
+                         f"or collinear: singular values {sv})")
+    hull = trimesh.convex.convex_hull(v)
+    normals, offsets = [], []
+    in_facet = np.zeros(len(hull.faces), bool)
+    for faces, n in zip(hull.facets, hull.facets_normal, strict=True):
+        in_facet[faces] = True
+        normals.append(n)
+        offsets.append(hull.vertices[hull.faces[faces].reshape(-1)] @ n)
+    for f in np.flatnonzero(~in_facet):
+        n = hull.face_normals[f]
+        normals.append(n)
+        offsets.append(hull.vertices[hull.faces[f]] @ n)
+    n = np.asarray(normals, np.float64)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    d = np.array([o.max() for o in offsets])
+    # merge what the facet grouping left split (coplanar up to rounding)
+    keep: list[int] = []
+    scale = float(np.abs(v).max())
+    for i in range(len(n)):
+        if not any(n[i] @ n[j] > 1 - 1e-9 and abs(d[i] - d[j]) <= 1e-9 * scale for j in keep):
+            keep.append(i)
+    n, d = n[keep], d[keep]
+    d = np.maximum(d, (v @ n.T).max(axis=0))  # every input point inside its own hull
+    return np.concatenate([n, d[:, None]], axis=1).astype(np.float32)
+
+
+def pad_planes(planes: np.ndarray, f: int) -> np.ndarray:
+    """Pad planes float32[F0, 4] to float32[f, 4] with rows (0, 0, 0, 1), which every ray
+    satisfies (they never clip a ray nor become the entering face)."""
+    p = np.asarray(planes, np.float32)
+    if p.ndim != 2 or p.shape[1] != 4:
+        raise ValueError(f"planes: expected shape (F0, 4), got {p.shape}")
+    if p.shape[0] > f:
+        raise ValueError(f"planes: {p.shape[0]} rows do not fit in f = {f}")
+    pad = np.tile(np.array([[0.0, 0.0, 0.0, 1.0]], np.float32), (f - p.shape[0], 1))
+    return np.concatenate([p, pad], axis=0)
+
+
 def render_boxes(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
-                 box_valid: jax.Array, cam: CameraConfig = DEFAULT_CAMERA) -> dict[str, jax.Array]:
-    """Ray-cast K boxes and the table for one world.
+                 box_valid: jax.Array, cam: CameraConfig = DEFAULT_CAMERA,
+                 hull_planes: jax.Array | None = None,
+                 hull_valid: jax.Array | None = None) -> dict[str, jax.Array]:
+    """Ray-cast K boxes, optionally P convex hulls, and the table for one world.
 
     Args:
       box_pos: f32[K, 3] box centres in the world frame, m.
@@ -171,11 +238,16 @@ def render_boxes(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
       box_half: f32[K, 3] half sizes, m (> 0).
       box_valid: bool[K]; invalid boxes are not drawn.
       cam: the camera (static).
+      hull_planes: optional f32[P, F, 4] world-frame planes (nx, ny, nz, d) of P convex
+        polytopes (see `hull_planes`, `pad_planes`, `place_hulls`); given with hull_valid.
+      hull_valid: optional bool[P]; invalid hulls are not drawn.
     Returns:
       dict(rgb=uint8[S, S, 3], depth=f32[S, S] ray distance in m (inf where nothing is hit),
-           geom=int32[S, S] index of the box hit, TABLE_ID (-1) for the table, NO_HIT (-2)).
+           geom=int32[S, S] index of the box hit, K + p for hull p, TABLE_ID (-1) for the
+           table, NO_HIT (-2)).
     Traced values are not checked: a non-positive half size draws nothing for that box (or a
-    degenerate slab), NaN positions draw nothing.
+    degenerate slab), NaN positions draw nothing. Nor are planes: an empty intersection draws
+    nothing, an unbounded one an unbounded region, a non-unit normal a wrong shade.
     """
     _validate_cam(cam)
     k = int(jnp.shape(box_pos)[0]) if jnp.ndim(box_pos) >= 1 else 0
@@ -185,6 +257,15 @@ def render_boxes(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
     _check_shape("box_mat", box_mat, (k, 3, 3))
     _check_shape("box_half", box_half, (k, 3))
     _check_shape("box_valid", box_valid, (k,))
+    if (hull_planes is None) != (hull_valid is None):
+        raise ValueError("hull_planes and hull_valid: give both or neither")
+    if hull_planes is not None:
+        shp = jnp.shape(hull_planes)
+        if len(shp) != 3 or shp[0] < 1 or shp[1] < 1:
+            raise ValueError(f"hull_planes: expected shape (P, F, 4) with P, F >= 1, got {shp}")
+        n_hull, n_face = int(shp[0]), int(shp[1])
+        _check_shape("hull_planes", hull_planes, (n_hull, n_face, 4))
+        _check_shape("hull_valid", hull_valid, (n_hull,))
 
     box_pos = jnp.asarray(box_pos, jnp.float32)
     box_mat = jnp.asarray(box_mat, jnp.float32)
@@ -230,6 +311,31 @@ def render_boxes(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
         best_t = jnp.where(hit, t_near, best_t)
         best_id = jnp.where(hit, b, best_id)
         best_shade = jnp.where(hit, hit_shade, best_shade)
+
+    if hull_planes is not None:
+        planes = jnp.asarray(hull_planes, jnp.float32)
+        hull_valid = jnp.asarray(hull_valid, bool)
+        # Per plane (tiny): d - n . o and the shade of the face.
+        num = planes[..., 3] - jnp.einsum("pfj,j->pf", planes[..., :3], origin)  # [P, F]
+        shade_f = _shade_of_normals(planes[..., :3])  # [P, F]
+        for p in range(n_hull):  # static unroll over hulls and planes: elementwise over pixels
+            t_in = jnp.full_like(best_t, -jnp.inf)
+            t_out = jnp.full_like(best_t, jnp.inf)
+            inside = jnp.ones(best_t.shape, bool)  # not rejected by a parallel plane
+            hit_shade = jnp.zeros_like(best_t)
+            for f in range(n_face):
+                nrm = planes[p, f, :3]
+                den = dx * nrm[0] + dy * nrm[1] + dz * nrm[2]
+                t = num[p, f] / jnp.where(den == 0, 1.0, den)
+                enter = (den < 0) & (t > t_in)  # strict: the first plane attaining the max
+                t_in = jnp.where(enter, t, t_in)
+                hit_shade = jnp.where(enter, shade_f[p, f], hit_shade)
+                t_out = jnp.where(den > 0, jnp.minimum(t_out, t), t_out)
+                inside = inside & ((den != 0) | (num[p, f] >= 0))
+            hit = (hull_valid[p] & inside & (t_in <= t_out) & (t_in >= 0) & (t_in < best_t))
+            best_t = jnp.where(hit, t_in, best_t)
+            best_id = jnp.where(hit, k + p, best_id)
+            best_shade = jnp.where(hit, hit_shade, best_shade)
 
     tab_shade = face_shade((0.0, 0.0, 1.0))
     chans = []
@@ -277,9 +383,11 @@ def observation(rgb: jax.Array, depth_m: jax.Array,
 
 
 def render_observation(box_pos: jax.Array, box_mat: jax.Array, box_half: jax.Array,
-                       box_valid: jax.Array, cam: CameraConfig = DEFAULT_CAMERA) -> jax.Array:
+                       box_valid: jax.Array, cam: CameraConfig = DEFAULT_CAMERA,
+                       hull_planes: jax.Array | None = None,
+                       hull_valid: jax.Array | None = None) -> jax.Array:
     """`observation` of `render_boxes`: uint8[S, S, 4] for one world (vmap for a batch)."""
-    out = render_boxes(box_pos, box_mat, box_half, box_valid, cam)
+    out = render_boxes(box_pos, box_mat, box_half, box_valid, cam, hull_planes, hull_valid)
     return observation(out["rgb"], out["depth"], cam)
 
 
@@ -308,3 +416,27 @@ def place_boxes(cube_pos: jax.Array, pose: jax.Array,
     com = jnp.stack([pose[0], pose[1], jnp.asarray(com_height, jnp.float32)])
     pos = com[None, :] + jnp.asarray(cube_pos, jnp.float32) @ rot.T
     return pos, jnp.broadcast_to(rot, (k, 3, 3))
+
+
+
+def place_hulls(planes: jax.Array, pose: jax.Array, com_height: jax.Array) -> jax.Array:
+    """World planes f32[P, F, 4] of a block's convex parts.
+
+    Args:
+      planes: f32[P, F, 4] planes (nx, ny, nz, d) in the block frame (COM origin), as
+        `hull_planes`; padding rows (0, 0, 0, 1) stay (0, 0, 0, 1).
+      pose: f32[3] block (x, y, yaw) on the table (m, m, rad).
+      com_height: f32[] height of the COM above the table, m.
+    """
+    shp = jnp.shape(planes)
+    if len(shp) != 3:
+        raise ValueError(f"planes: expected shape (P, F, 4), got {shp}")
+    _check_shape("planes", planes, (int(shp[0]), int(shp[1]), 4))
+    _check_shape("pose", pose, (3,))
+    planes = jnp.asarray(planes, jnp.float32)
+    pose = jnp.asarray(pose, jnp.float32)
+    rot = yaw_matrix(pose[2])
+    com = jnp.stack([pose[0], pose[1], jnp.asarray(com_height, jnp.float32)])
+    n_w = jnp.einsum("ij,pfj->pfi", rot, planes[..., :3])  # R n
+    d_w = planes[..., 3] + jnp.einsum("pfi,i->pf", n_w, com)  # d + n_w . t
+    return jnp.concatenate([n_w, d_w[..., None]], axis=-1)
