@@ -13,6 +13,8 @@ import dataclasses
 import math
 import numbers
 
+from wce_mjx import blocks
+
 
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field."""
@@ -59,6 +61,9 @@ class EnvConfig:
     # MJX only: the solver gets at most this many contacts per world (the deepest ones; the
     # scene has 72 candidates, at most ~44 touch at once); -1 keeps all. Native MuJoCo ignores it.
     max_contact_points: int = -1
+    # the object set (wce_mjx.blocks; README "Bring your own objects"): a set file, relative to
+    # the working directory or the repo root; "" = the paper's 18 blocks (assets/blocks.json)
+    objects: str = ""
     camera: CameraConfig = CameraConfig()
 
     def action_scale(self) -> tuple[float, float, float]:
@@ -83,6 +88,12 @@ class EnvConfig:
                f"{prefix}.max_contact_points",
                f"must be -1 (all) or >= 1, got {self.max_contact_points}")
         self.camera.validate(f"{prefix}.camera")
+        _check(isinstance(self.objects, str), f"{prefix}.objects",
+               f"must be a file name (\"\" = the catalog), got {self.objects!r}")
+        try:
+            blocks.load(self.objects)
+        except blocks.ObjectSetError as e:
+            raise ConfigError(f"{prefix}.objects: {e}") from None
 
 
 CRITICS = ("paper", "glimpse", "fmap")  # NetworkConfig.critic
@@ -359,6 +370,14 @@ class TrainConfig:
                f"must be >= 0, got {self.eval_auc_grasps}")
         _check(self.sl.iterations % self.chunk == 0, f"{p}sl.iterations",
                f"must be a multiple of chunk ({self.chunk}), got {self.sl.iterations}")
+        objects = blocks.load(self.env.objects)
+        _check(bool(objects.train_ids), f"{p}env.objects",
+               f"{objects.path.name} has no training objects (split \"train\")")
+        if self.train_sl:
+            bare = [b.name for b in objects.blocks if b.split == "train" and not b.grasps]
+            _check(not bare, f"{p}train_sl", f"SL trains on predefined grasps and training "
+                   f"objects {', '.join(bare)} of {objects.path.name} have none (add "
+                   f"\"grasps\", or --train_sl false)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """`make demo`: the whole pipeline, small, on a laptop CPU (about 5 minutes on 2 cores).
 
-1. The world: overhead RGB-D observations of all 18 blocks (`observations.png`); each block's
-   first predefined grasp and a random grasp simulated in MJX in one batch (`grasps.md`);
+1. The world: overhead RGB-D observations of every object (the paper's 18 blocks, or the set
+   of `--blocks`) (`observations.png`); each object's first predefined grasp (where it has
+   one) and a random grasp simulated in MJX in one batch (`grasps.md`);
    a grasp as an animated GIF of the camera's view with the fingers drawn and the depth
    channel, plus the block's height over time (`grasp.gif`, `grasp_height.png`).
 2. The pipeline on the `smoke` preset: train DDPG + SL, evaluate the five approaches,
@@ -38,16 +39,20 @@ def _plt():
     return plt
 
 
-def world_demo(out: Path, image_size: int = 128) -> dict:
+def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
     plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
-    env = E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=image_size)))
-    ids = jnp.arange(1, blocks.NUM_BLOCKS + 1, dtype=jnp.int32)
-    keys = jax.random.split(jax.random.PRNGKey(0), blocks.NUM_BLOCKS)
+    env = E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=image_size), objects=objects))
+    objs = env.objects.blocks
+    n = len(objs)
+    ids = jnp.asarray(env.block_ids, jnp.int32)
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
     states = jax.jit(jax.vmap(env.reset))(keys, ids)
     obs = np.asarray(jax.jit(jax.vmap(env.observe))(states))
-    fig, axes = plt.subplots(6, 6, figsize=(12, 12))
-    for i, b in enumerate(blocks.catalog()):
+    cols = 6
+    rows = -(-2 * n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 2 * rows), squeeze=False)
+    for i, b in enumerate(objs):
         ax_rgb, ax_d = axes.ravel()[2 * i], axes.ravel()[2 * i + 1]
         ax_rgb.imshow(obs[i, ..., :3])
         ax_d.imshow(obs[i, ..., 3], cmap="gray", vmin=0, vmax=255)
@@ -59,8 +64,9 @@ def world_demo(out: Path, image_size: int = 128) -> dict:
     fig.savefig(out / "observations.png", dpi=80)
     plt.close(fig)
 
-    # one batch: every block's first predefined grasp, then a uniform random grasp
-    grasps = jnp.asarray([b.grasps[0] for b in blocks.catalog()], jnp.float32)
+    # one batch: every object's first predefined grasp (none: at its COM), then a random one
+    grasps = jnp.asarray([b.grasps[0] if b.grasps else (0.0, 0.0, 0.0) for b in objs],
+                         jnp.float32)
     planned = E.pose_to_action(E.grasp_to_world(grasps, states.pose), env.config)
     rand = jax.random.uniform(jax.random.PRNGKey(1), planned.shape, minval=-1, maxval=1)
     both = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x]), states)
@@ -70,19 +76,27 @@ def world_demo(out: Path, image_size: int = 128) -> dict:
     sim_s = time.time() - t0
     lines = ["| block | name | split | predefined grasp | lift (m) | random grasp | lift (m) |",
              "|---|---|---|---|---|---|---|"]
-    n = blocks.NUM_BLOCKS
     lift = np.asarray(info["lift"])
-    for i, b in enumerate(blocks.catalog()):
-        lines.append(f"| {b.id} | {b.name} | {b.split} | {'success' if reward[i] else 'fail'} | "
+    for i, b in enumerate(objs):
+        planned_txt = ("success" if reward[i] else "fail") if b.grasps else "(none: at COM)"
+        lines.append(f"| {b.id} | {b.name} | {b.split} | {planned_txt} | "
                      f"{lift[i]:.3f} | {'success' if reward[n + i] else 'fail'} | "
                      f"{lift[n + i]:.3f} |")
     (out / "grasps.md").write_text("\n".join(lines) + "\n")
 
-    # a grasp as frames: block 3 (I3), its predefined grasp
-    st = jax.tree_util.tree_map(lambda x: x[2], states)
-    fr = env.grasp_frames(st, planned[2], every=8)
+    # a grasp as frames: block 3 (I3; else the set's first polycube with a grasp: the frames
+    # draw boxes), its predefined grasp
+    shown_objs = [i for i, b in enumerate(objs) if b.cells and b.grasps]
+    with_grasp = [b.grasps for b in objs]
+    if not shown_objs:
+        return {"predefined_success": float(reward[:n][[bool(g) for g in with_grasp]].mean()),
+                "random_success": float(reward[n:].mean()), "batch_s": sim_s}
+    g = env.block_ids.index(3) if 3 in env.block_ids and objs[env.block_ids.index(3)].cells \
+        else shown_objs[0]
+    st = jax.tree_util.tree_map(lambda x: x[g], states)
+    fr = env.grasp_frames(st, planned[g], every=8)
     valid = np.asarray(fr["box_valid"]).copy()
-    valid[blocks.MAX_CUBES] = False  # hide the palm: it would cover the block from above
+    valid[len(env.cube_geoms)] = False  # hide the palm: it would cover the block from above
     half, shown, cam = fr["box_half"], jnp.asarray(valid), env.config.camera
 
     def frame(pos: jax.Array, mat: jax.Array) -> jax.Array:
@@ -101,12 +115,13 @@ def world_demo(out: Path, image_size: int = 128) -> dict:
     ax.plot(np.asarray(fr["t"]), z)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cube 0 height (m)")
-    ax.set_title(f"grasp of I3: reward {float(fr['reward']):.0f}")
+    ax.set_title(f"grasp of {objs[g].name}: reward {float(fr['reward']):.0f}")
     fig.tight_layout()
     fig.savefig(out / "grasp_height.png", dpi=100)
     plt.close(fig)
-    return {"predefined_success": float(reward[:n].mean()), "random_success":
-            float(reward[n:].mean()), "batch_s": sim_s}
+    has = np.array([bool(gr) for gr in with_grasp])
+    return {"predefined_success": float(reward[:n][has].mean()) if has.any() else float("nan"),
+            "random_success": float(reward[n:].mean()), "batch_s": sim_s}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,10 +129,17 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--world-only", action="store_true", help="only step 1 (the world)")
     parser.add_argument("--out", default=str(OUT), help="folder for step 1's files")
+    parser.add_argument("--blocks", default="", metavar="PATH",
+                        help="object set file (README 'Bring your own objects'); default: the "
+                             "paper's 18 blocks")
     args = parser.parse_args(argv)
+    try:
+        blocks.load(args.blocks)  # a bad set file fails here, before any compile
+    except blocks.ObjectSetError as e:
+        parser.error(f"--blocks: {e}")
     out = Path(args.out)
     print("1/2 the world: observations, grasps, a grasp video ...", flush=True)
-    w = world_demo(out)
+    w = world_demo(out, objects=args.blocks)
     print(f"    predefined grasps lifted {100 * w['predefined_success']:.0f}% of the blocks, "
           f"random grasps {100 * w['random_success']:.0f}%; wrote {out}/observations.png, "
           f"grasps.md, grasp.gif, grasp_height.png")
@@ -125,7 +147,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     name = f"demo-smoke-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     print(f"2/2 the pipeline on the smoke preset (run {name}) ...", flush=True)
-    steps = [("train", lambda: train.main(["--preset", "smoke", "--run_name", name])),
+    set_args = ["--blocks", args.blocks] if args.blocks else []
+    steps = [("train", lambda: train.main(["--preset", "smoke", "--run_name", name,
+                                           *set_args])),
              ("evaluate", lambda: evaluate.main(["--run", name, "--episodes", "2"])),
              ("ablate", lambda: ablate.main(["--run", name, "--episodes", "2"])),
              ("figures", lambda: figures.main(["--run", name]))]

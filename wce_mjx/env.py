@@ -2,9 +2,12 @@
 
 Scene (one MJCF, `make_xml`)
     Table: the plane z = 0 (half size 0.5 m). Block: a free body whose frame is the block's COM
-    frame (blocks.py), MAX_CUBES = 6 box geoms (one per cube; a block of n < 6 cubes hides the
-    other 6 - n as 2 mm boxes at cube 0's centre, where nothing can touch them), with the
-    block's mass and inertia given explicitly (from the trimesh mesh at 1000 kg/m^3).
+    frame (blocks.py), with the block's mass and inertia given explicitly (from its trimesh
+    mesh at the set's density, 1000 kg/m^3), and the set's slots: K box geoms (one per cube;
+    the catalog's K = MAX_CUBES = 6) and P convex mesh geoms (a mesh object's convex parts; the
+    catalog's P = 0). An object hides the slots it does not use as 2 mm boxes / cubes at its
+    anchor (cube 0's centre, or part 0's centroid), inside it, where nothing can touch them.
+    EnvConfig.objects names the set (blocks.load; "" = the paper's 18 blocks).
     Gripper: slide joints x, y, z and a hinge about z (position servos, kp 1e4 / kv 200 on
     x, y, z, kp 50 / kv 5 on yaw, z force limited to -30..100 N), a palm and two fingers on
     slide joints that close along the gripper's local y axis (position servos kp 1000, kv 20,
@@ -13,12 +16,13 @@ Scene (one MJCF, `make_xml`)
     (gripper x), 1 cm thick, 11 cm long; with the fingertips 1 cm above the table the palm's
     underside is 12 cm up, clear of the 10 cm blocks. The gripper bodies are gravity
     compensated. Gripper geoms are in geom group GRIPPER_GROUP = 3 (the camera excludes it).
-    Collision pairs (contype/conaffinity): the 6 cubes vs the table and the 2 fingers vs the
-    6 cubes, nothing else (18 pairs). Contact: condim 3, pyramidal cone, impratio 1, friction
-    1, solref 0.01 1, solimp 0.9 0.95 0.001; Newton solver, EnvConfig.solver_iterations /
-    ls_iterations, implicitfast, eulerdamp off, dt = EnvConfig.dt. EnvConfig.max_contact_points
-    > 0 adds MJX's `max_contact_points` custom numeric (the solver keeps only the deepest
-    contacts of the 72 candidates; C MuJoCo ignores it).
+    Collision pairs (contype/conaffinity): the K + P block geoms vs the table and vs the 2
+    fingers, nothing else (18 pairs for the catalog; box-mesh pairs run MJX's convex SAT).
+    Contact: condim 3, pyramidal cone, impratio 1, friction 1, solref 0.01 1, solimp 0.9 0.95
+    0.001; Newton solver, EnvConfig.solver_iterations / ls_iterations, implicitfast, eulerdamp
+    off, dt = EnvConfig.dt. EnvConfig.max_contact_points > 0 adds MJX's `max_contact_points`
+    custom numeric (the solver keeps only the deepest contacts of the 72 candidates; C MuJoCo
+    ignores it).
 
 Episode (`GraspEnv.grasp`), all simulated, nothing teleported
     The gripper starts open at the grasp (x, y, yaw) with its fingertips Z_CLEAR = 1 cm above the
@@ -33,14 +37,18 @@ Success: reward 1 iff the block's COM z at the end of the hold is at least
     EnvConfig.success_rise (0.075 m) above its resting COM height, the final state is finite
     (no NaN/inf in qpos, qvel) and the action is finite; else 0.
 
-One MJX model serves all 18 blocks: every model field that differs between the 18 blocks'
-compiled MjModels (geom_pos, geom_size, geom_rbound, geom_aabb, body_mass, body_inertia,
-body_iquat, body_subtreemass, body_invweight0, ...; found by comparison at construction, see
-`GraspEnv.block_fields`) is stacked into an [18, ...] table and gathered by block id inside
-`grasp` (`Model.tree_replace`), so `jax.jit(jax.vmap(env.grasp))` runs a batch that mixes
-blocks with one compile, and equals native MuJoCo on each block's own MjModel.
+One MJX model serves every object of the set: every model field that differs between the
+objects' compiled MjModels (geom_pos, geom_size, geom_rbound, geom_aabb, body_mass,
+body_inertia, body_iquat, body_subtreemass, body_invweight0, ...; found by comparison at
+construction, see `GraspEnv.block_fields`) is stacked into an [N, ...] table, and so are the
+convex meshes of the P part slots (MJX's `mesh_convex`, padded to one size per slot by
+repeating vertices, faces and edges, which changes no support or separating-axis test); all
+are gathered by block id inside `grasp` (`Model.tree_replace`), so `jax.jit(jax.vmap(
+env.grasp))` runs a batch that mixes objects with one compile, and equals native MuJoCo on
+each object's own MjModel (the same physics: outcomes agree, tests/test_objects.py).
 
-Traced-value behaviour (cannot raise): a block id outside 1..18 is clipped into 1..18; an
+Traced-value behaviour (cannot raise): a block id is clipped into the set's id range (1..18
+for the catalog) and an id in a gap of the range simulates the set's first object; an
 action outside [-1, 1] is clipped; a non-finite action is simulated as action 0 and scores 0
 with info["nan"] = True; a world whose simulation blows up scores 0 with info["nan"] = True
 (lift and tilt then read 0). Worlds of a batch are independent.
@@ -87,7 +95,7 @@ PALM_HALF = (0.02, 0.06, 0.01)  # m
 TIP_BELOW_BASE = PALM_HALF[2] + 2 * FINGER_H_HALF  # fingertip below the palm centre: 0.12 m
 GRASP_TIP_Z = 0.01  # m, fingertips above the table at grasp height
 Z_CLEAR = 0.01  # m, fingertips above the tallest block at the start
-MAX_BLOCK_HEIGHT = 2 * blocks.CUBE  # 0.10 m
+MAX_BLOCK_HEIGHT = blocks.MAX_HEIGHT  # 0.10 m
 Z_LOW = GRASP_TIP_Z + TIP_BELOW_BASE  # gripper (palm centre) z at grasp height
 Z_HIGH = MAX_BLOCK_HEIGHT + Z_CLEAR + TIP_BELOW_BASE  # gripper z at the start
 GRIPPER_GROUP = 3  # geom group of palm and fingers (excluded by the camera)
@@ -98,7 +106,7 @@ XY_FORCE = 100.0  # N
 CLOSE_RAMP = 0.6  # fraction of t_close over which the finger target ramps closed
 DESCEND_RAMP = 0.8  # fraction of t_descend over which the gripper moves down
 
-# geom ids in the model
+# geom ids in the catalog's model (GraspEnv.cube_geoms etc. give any set's)
 TABLE_GEOM = 0
 CUBE_GEOMS = tuple(range(1, 1 + blocks.MAX_CUBES))
 PALM_GEOM = 1 + blocks.MAX_CUBES
@@ -115,18 +123,26 @@ def _f(v) -> str:
 
 
 def make_xml(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> str:
-    """The MJCF of the scene with block `block_id` (1..18). See the module docstring."""
-    b = blocks.block(block_id)
+    """The MJCF of the scene with object `block_id` of the set `config.objects` (the catalog:
+    1..18). See the module docstring."""
+    objects = blocks.load(config.objects)
+    b = objects.block(block_id)
     moments, iquat = blocks.principal(b.inertia)  # float64, as blocks.tables() (float32)
     cubes = []
-    for k in range(blocks.MAX_CUBES):
+    for k in range(objects.max_cubes):
         used = k < b.n_cubes
         half = [blocks.CUBE / 2] * 3 if used else [blocks.HIDDEN_HALF] * 3
-        pos = b.cube_centres[k if used else 0]
+        pos = b.cube_centres[k] if used else b.anchor()
         cubes.append(
             f'<geom name="cube{k}" type="box" size="{_f(half)}" '
             f'pos="{_f(pos)}" contype="2" conaffinity="5" material="block"/>')
+    meshes = []
+    for j, verts in enumerate(objects.slot_parts(b)):
+        meshes.append(f'<mesh name="part{j}" vertex="{_f(np.ravel(verts))}"/>')
+        cubes.append(f'<geom name="part{j}" type="mesh" mesh="part{j}" contype="2" '
+                     f'conaffinity="5" material="block"/>')
     cubes_xml = "\n      ".join(cubes)
+    meshes_xml = "".join("\n    " + m for m in meshes)
     fz = -(PALM_HALF[2] + FINGER_H_HALF)
     fy = OPEN_HALF + FINGER_T_HALF
     fsize = _f([FINGER_W_HALF, FINGER_T_HALF, FINGER_H_HALF])
@@ -146,7 +162,7 @@ def make_xml(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> str:
   <asset>
     <material name="table" rgba="0.6 0.6 0.6 1"/>
     <material name="block" rgba="0.85 0.25 0.2 1"/>
-    <material name="gripper" rgba="0.2 0.2 0.8 1"/>
+    <material name="gripper" rgba="0.2 0.2 0.8 1"/>{meshes_xml}
   </asset>
   <default>
     <geom condim="3" friction="1 0.005 0.0001" solref="0.01 1" solimp="0.9 0.95 0.001"/>
@@ -202,9 +218,10 @@ def _mj_model_cached(block_id: int, config: EnvConfig) -> mujoco.MjModel:
 
 
 def mj_model_for_block(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> mujoco.MjModel:
-    """A fresh native MjModel of the scene with this block (1..18). ValueError otherwise."""
-    blocks.block(block_id)
+    """A fresh native MjModel of the scene with this object of the set `config.objects`
+    (the catalog: 1..18). ValueError otherwise."""
     config.validate()
+    blocks.load(config.objects).block(block_id)
     return copy_model(_mj_model_cached(int(block_id), config))
 
 
@@ -247,7 +264,7 @@ def grasp_to_world(grasp: jax.Array, block_pose: jax.Array) -> jax.Array:
 class State:
     """One world before the grasp."""
 
-    block_id: jax.Array  # int32 [], 1..18
+    block_id: jax.Array  # int32 [], an id of the object set (the catalog: 1..18)
     pose: jax.Array  # float32 [3], block (x m, y m, yaw rad) of its COM frame on the table
 
 
@@ -286,9 +303,34 @@ def _is_python_int(x: Any) -> bool:
 
 
 # Fields of mjx.Model that we may gather per block (everything that can differ between the
-# 18 compiled models and is a jax array in mjx.Model). Checked at construction.
-# geom_sameframe is static in mjx.Model but unused by its JAX implementation (mujoco-mjx 3.17).
+# compiled models and is a jax array in mjx.Model). Checked at construction.
+# geom_sameframe is static in mjx.Model but unused by its JAX implementation (mujoco-mjx 3.17);
+# the mesh_* arrays are static too: MJX's collision reads the meshes only through
+# `mesh_convex`, which is gathered per object instead (`_convex_tables`).
 _UNUSED_STATIC = ("geom_sameframe",)
+
+
+def _pad_edge(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """x padded to `shape` by repeating its last entries along every axis."""
+    return np.pad(x, [(0, t - n) for n, t in zip(x.shape, shape, strict=True)], mode="edge")
+
+
+def _convex_tables(models: list[mujoco.MjModel]) -> tuple[Any, ...]:
+    """MJX's convex meshes of every model, per mesh slot: one ConvexMesh per slot whose leaves
+    have a leading object axis, each object's padded to the slot's largest (repeated vertices,
+    faces and edges leave every support and separating-axis test unchanged)."""
+    per_model = [mjx.put_model(m, impl="jax")._impl.mesh_convex for m in models]
+    out = []
+    for j in range(models[0].nmesh):
+        slot = [pm[j] for pm in per_model]
+        leaves = [jax.tree_util.tree_leaves(c) for c in slot]
+        stacked = []
+        for k in range(len(leaves[0])):
+            arrs = [np.asarray(lv[k]) for lv in leaves]
+            shape = tuple(max(a.shape[d] for a in arrs) for d in range(arrs[0].ndim))
+            stacked.append(jnp.asarray(np.stack([_pad_edge(a, shape) for a in arrs])))
+        out.append(jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(slot[0]), stacked))
+    return tuple(out)
 
 
 class GraspEnv:
@@ -304,17 +346,38 @@ class GraspEnv:
         self._grip_step = self.phases[0] + self.phases[1] - 1  # last step of the close phase
         z, fing = control_profile(config)
         self._z_profile, self._finger_profile = z, fing
-        models = [_mj_model_cached(i, config) for i in range(1, blocks.NUM_BLOCKS + 1)]
+        self.objects = objs = blocks.load(config.objects)
+        self.block_ids: tuple[int, ...] = objs.ids
+        k, p = objs.max_cubes, objs.max_parts
+        self.cube_geoms = tuple(range(1, 1 + k))
+        self.part_geoms = tuple(range(1 + k, 1 + k + p))
+        self.palm_geom = 1 + k + p
+        self.finger_geoms = (self.palm_geom + 1, self.palm_geom + 2)
+        self.gripper_geoms = (self.palm_geom, *self.finger_geoms)
+        models = [_mj_model_cached(i, config) for i in objs.ids]
         self._mj_models = models
         self.mx = mjx.put_model(models[0], impl="jax")
         self.block_fields = self._differing_fields(models)
-        self._tables = {k: jnp.asarray(np.stack([getattr(m, k) for m in models]))
-                        for k in self.block_fields}
-        t = blocks.tables()
+        self._tables = {name: jnp.asarray(np.stack([getattr(m, name) for m in models]))
+                        for name in self.block_fields}
+        self._convex = _convex_tables(models) if p else ()
+        # block id -> table row (ids clipped into [min, max]; an id in a gap -> row 0)
+        lo, hi = min(objs.ids), max(objs.ids)
+        rows = np.zeros(hi - lo + 1, np.int32)
+        for r, bid in enumerate(objs.ids):
+            rows[bid - lo] = r
+        self._id_lo, self._id_hi, self._rows = lo, hi, jnp.asarray(rows)
+        t = objs.tables
         self._com_height = jnp.asarray(t.com_height)
         self._cube_pos = jnp.asarray(t.cube_pos)
         self._cube_half = jnp.asarray(t.cube_half)
         self._cube_valid = jnp.asarray(t.cube_valid)
+        planes = [[render.hull_planes(v) for v in objs.slot_parts(b)] for b in objs.blocks]
+        f = max([1] + [len(q) for row in planes for q in row])
+        self._part_planes = jnp.asarray(  # [N, P, F, 4]: every part's planes, block frame
+            np.array([[render.pad_planes(q, f) for q in row] for row in planes],
+                     np.float32).reshape(len(objs.blocks), p, f, 4))
+        self._part_valid = jnp.asarray(t.part_valid)
         self._d0 = mjx.make_data(self.mx, impl="jax")
 
     # ------------------------------------------------------------------ model per block
@@ -325,7 +388,7 @@ class GraspEnv:
             if name.startswith("_"):
                 continue
             v0 = getattr(m0, name)
-            if not isinstance(v0, np.ndarray):
+            if not isinstance(v0, np.ndarray) or name.startswith("mesh_"):
                 continue
             if all(np.array_equal(getattr(m, name), v0) for m in models[1:]):
                 continue
@@ -337,26 +400,37 @@ class GraspEnv:
             out.append(name)
         return tuple(out)
 
+    def row(self, block_id: jax.Array) -> jax.Array:
+        """Table row int32[] of a (traced) block id: clipped into the set's id range; an id in
+        a gap of the range gives row 0."""
+        bid = jnp.clip(jnp.asarray(block_id, jnp.int32), self._id_lo, self._id_hi)
+        return self._rows[bid - self._id_lo]
+
     def model_for(self, block_index: jax.Array) -> mjx.Model:
-        """The MJX model of block index 0..17 (traced ok): per-block fields gathered."""
-        return self.mx.tree_replace({k: v[block_index] for k, v in self._tables.items()})
+        """The MJX model of table row `block_index` (0..N-1, traced ok): per-object fields and
+        convex meshes gathered."""
+        fields: dict[str, Any] = {k: v[block_index] for k, v in self._tables.items()}
+        if self._convex:
+            fields["_impl.mesh_convex"] = tuple(
+                jax.tree_util.tree_map(lambda x: x[block_index], c) for c in self._convex)
+        return self.mx.tree_replace(fields)
 
     def mj_model_for_block(self, block_id: int) -> mujoco.MjModel:
-        """A native MjModel of the scene with block `block_id` (same model MJX simulates)."""
-        blocks.block(block_id)
-        return copy_model(self._mj_models[int(block_id) - 1])
+        """A native MjModel of the scene with object `block_id` (the model MJX simulates)."""
+        return copy_model(self._mj_models[self.objects.index(block_id)])
 
     # ------------------------------------------------------------------ reset / boxes
     def reset(self, key: jax.Array, block_id, pose: jax.Array | None = None) -> State:
-        """A world with block `block_id` (1..18; a Python int outside raises ValueError, a
-        traced id is clipped into 1..18). pose: f32[3] block (x, y, yaw), or None for COM
-        x, y uniform over the workspace and yaw uniform in [-pi, pi)."""
+        """A world with object `block_id` (an id of the set, the catalog: 1..18; a Python int
+        not in the set raises ValueError, a traced id is clipped into the set's id range).
+        pose: f32[3] block (x, y, yaw), or None for COM x, y uniform over the workspace and
+        yaw uniform in [-pi, pi)."""
         if _is_python_int(block_id):
-            blocks.block(int(block_id))
+            self.objects.index(int(block_id))
         elif isinstance(block_id, float | bool | str) or block_id is None:
-            raise ValueError(f"block_id must be an int in 1..{blocks.NUM_BLOCKS}, "
+            raise ValueError(f"block_id must be an int, one of the set's ids, "
                              f"got {block_id!r}")
-        bid = jnp.clip(jnp.asarray(block_id, jnp.int32), 1, blocks.NUM_BLOCKS)
+        bid = jnp.clip(jnp.asarray(block_id, jnp.int32), self._id_lo, self._id_hi)
         chex.assert_shape(bid, ())
         if pose is None:
             h = self.config.workspace_half
@@ -370,16 +444,28 @@ class GraspEnv:
         return State(block_id=bid, pose=pose)
 
     def boxes(self, state: State) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-        """World boxes of the block at rest: pos f32[6, 3] (m), mat f32[6, 3, 3] (columns =
-        box axes), half f32[6, 3] (m), valid bool[6]."""
-        i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
+        """World boxes of the block at rest: pos f32[K, 3] (m), mat f32[K, 3, 3] (columns =
+        box axes), half f32[K, 3] (m), valid bool[K] (K = the set's box slots, 6 for the
+        catalog)."""
+        i = self.row(state.block_id)
         pos, mat = render.place_boxes(self._cube_pos[i], state.pose, self._com_height[i])
         return pos, mat, self._cube_half[i], self._cube_valid[i]
+
+    def parts(self, state: State) -> tuple[jax.Array, jax.Array] | tuple[None, None]:
+        """World planes f32[P, F, 4] of the object's convex parts at rest and valid bool[P]
+        (render.place_hulls), or (None, None) for a set without meshes (P = 0)."""
+        if not self._convex:
+            return None, None
+        i = self.row(state.block_id)
+        planes = render.place_hulls(self._part_planes[i], state.pose, self._com_height[i])
+        return planes, self._part_valid[i]
 
     def observe(self, state: State) -> jax.Array:
         """The camera's observation uint8[S, S, 4] (RGB + depth), S = config.camera.image_size."""
         pos, mat, half, valid = self.boxes(state)
-        out = render.render_boxes(pos, mat, half, valid, self.config.camera)
+        planes, pvalid = self.parts(state)
+        out = render.render_boxes(pos, mat, half, valid, self.config.camera,
+                                  hull_planes=planes, hull_valid=pvalid)
         obs = render.observation(out["rgb"], out["depth"], self.config.camera)
         s = self.config.camera.image_size
         chex.assert_shape(obs, (s, s, 4))
@@ -397,7 +483,7 @@ class GraspEnv:
 
     def initial_qpos(self, state: State, gripper_pose: jax.Array) -> jax.Array:
         """qpos f32[13] at the start of the episode (layout in the module docstring)."""
-        i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
+        i = self.row(state.block_id)
         p = state.pose
         g = jnp.asarray(gripper_pose, jnp.float32)
         return jnp.concatenate([
@@ -414,7 +500,7 @@ class GraspEnv:
         bad_action = ~jnp.all(jnp.isfinite(action))
         a = jnp.where(bad_action, 0.0, jnp.clip(action, -1.0, 1.0))
         g = action_to_pose(a, self.config)
-        i = jnp.clip(state.block_id, 1, blocks.NUM_BLOCKS) - 1
+        i = self.row(state.block_id)
         m = self.model_for(i)
         d = self._d0.replace(qpos=self.initial_qpos(state, g))
         return m, d, self.controls(g), bad_action, i
@@ -454,15 +540,16 @@ class GraspEnv:
     def grasp_frames(self, state: State, action: jax.Array, every: int = 5) -> dict[str, Any]:
         """Simulate a grasp and record box poses every `every` steps (and the first state).
 
-        Returns dict: t f32[F] (s), box_pos f32[F, 9, 3], box_mat f32[F, 9, 3, 3] (columns =
-        box axes), box_half f32[9, 3], box_valid bool[9], is_gripper bool[9] (boxes 0..5 are
-        the block's cubes, 6 the palm, 7 and 8 the fingers), reward f32[], info (as `grasp`).
-        F = 1 + N // every (frames after steps every, 2 every, ...).
+        Returns dict: t f32[F] (s), box_pos f32[F, K + 3, 3], box_mat f32[F, K + 3, 3, 3]
+        (columns = box axes), box_half f32[K + 3, 3], box_valid bool[K + 3], is_gripper
+        bool[K + 3] (boxes 0..K-1 are the block's cubes, then the palm and the two fingers),
+        reward f32[], info (as `grasp`). F = 1 + N // every (frames after steps every,
+        2 every, ...). A mesh object's convex parts are not among the boxes.
         """
         if not _is_python_int(every) or every < 1:
             raise ValueError(f"every: must be a Python int >= 1, got {every!r}")
         m, d, ctrl, bad_action, i = self._prepare(state, action)
-        geoms = jnp.array((*CUBE_GEOMS, *GRIPPER_GEOMS))
+        geoms = jnp.array((*self.cube_geoms, *self.gripper_geoms))
         d0 = mjx.kinematics(m, d)
 
         def body(d, c):
@@ -474,11 +561,13 @@ class GraspEnv:
         xmat = jnp.concatenate([d0.geom_xmat[geoms][None], xmat[every - 1::every]])
         steps = np.concatenate([[0], np.arange(every, self.n_steps + 1, every)])
         reward, info = self._outcome(d, bad_action, i, gz)
-        half = jnp.concatenate([self._cube_half[i], m.geom_size[jnp.array(GRIPPER_GEOMS)]])
+        half = jnp.concatenate([self._cube_half[i],
+                                m.geom_size[jnp.array(self.gripper_geoms)]])
         valid = jnp.concatenate([self._cube_valid[i], jnp.ones((3,), bool)])
+        k = len(self.cube_geoms)
         return dict(t=jnp.asarray(steps * self.config.dt, jnp.float32), box_pos=xpos,
                     box_mat=xmat.reshape(xmat.shape[:2] + (3, 3)), box_half=half,
-                    box_valid=valid, is_gripper=jnp.arange(9) >= blocks.MAX_CUBES,
+                    box_valid=valid, is_gripper=jnp.arange(k + 3) >= k,
                     reward=reward, info=info)
 
     # ------------------------------------------------------------------ native MuJoCo
@@ -491,8 +580,8 @@ class GraspEnv:
 
     def grasp_native(self, state: State, action) -> tuple[float, dict[str, float]]:
         """The same episode with C MuJoCo (mj_step) on this block's MjModel (for tests)."""
-        bid = int(np.clip(int(state.block_id), 1, blocks.NUM_BLOCKS))
-        m = self._mj_models[bid - 1]
+        row = int(self.row(int(state.block_id)))
+        m = self._mj_models[row]
         d = mujoco.MjData(m)
         qpos, ctrl = self.native_inputs(state, action)
         d.qpos[:] = qpos
@@ -500,7 +589,7 @@ class GraspEnv:
             d.ctrl[:] = c
             mujoco.mj_step(m, d)
         finite = bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
-        com_h = float(blocks.tables().com_height[bid - 1])
+        com_h = float(self.objects.tables.com_height[row])
         lift = float(d.qpos[2] - com_h) if finite else 0.0
         tilt = float(tilt_deg(d.qpos[3:7], np))
         success = finite and lift >= self.config.success_rise
@@ -521,11 +610,21 @@ __all__ = [
 @dataclasses.dataclass(frozen=True)
 class GraspTask:
     """The grasp world as a DDPG task (`wce_mjx.ddpg.Task`): `n` worlds, one-step episodes
-    (`step` grasps, scores, and puts a fresh random block of `block_ids`, default the 7
-    training blocks, uniform per episode, in every world)."""
+    (`step` grasps, scores, and puts a fresh random block of `block_ids`, default the set's
+    training objects (the catalog's 7), uniform per episode, in every world)."""
 
     env: GraspEnv
-    block_ids: tuple[int, ...] = blocks.TRAIN_IDS
+    block_ids: tuple[int, ...] = ()  # () = env.objects.train_ids
+
+    def __post_init__(self) -> None:
+        if not self.block_ids:
+            ids = self.env.objects.train_ids
+            if not ids:
+                raise ValueError(f"{self.env.objects.path.name}: the object set has no "
+                                 "training objects (split \"train\") to train on")
+            object.__setattr__(self, "block_ids", ids)
+        for b in self.block_ids:
+            self.env.objects.index(b)
     action_dim: int = 3
     critic_output: str = "probability"
     periodic_dims: tuple[int, ...] = (2,)  # yaw: the gripper is symmetric under a half turn

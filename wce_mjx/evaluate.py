@@ -5,7 +5,8 @@ the whole evaluation) and, for the searches, the same sampling noise, so differe
 approaches are paired episode by episode. Per block `episodes` placements (paper: 100); every
 seed of the run is evaluated on the same placements.
 
-Statistics, per split (train = 7 blocks, test = 11 blocks):
+Statistics, per split (the catalog: train = 7 blocks, test = 11 blocks; an object set with
+novel objects, `--blocks assets/novel.json`, adds a novel column; nothing trains or tunes on it):
 - rate: the success rate over all episodes of the split and all seeds;
 - ci95: the paper's interval 1.96 * sqrt(p (1 - p) / n), n = episodes of the split of ONE
   seed (the paper evaluates one agent), computed at the seed-mean rate;
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import sys
@@ -92,13 +94,18 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
 # ----------------------------------------------------------------------------- summaries
 
 
-def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE") -> dict[str, Any]:
-    """Per split and approach: rates, intervals, seed spread; paired tests vs `reference`."""
+def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE",
+              objects: blocks.ObjectSet | None = None) -> dict[str, Any]:
+    """Per split of `objects` (default the catalog) and approach: rates, intervals, seed
+    spread; paired tests vs `reference`."""
+    objects = objects or blocks.load()
     ids = rewards["_block_ids"]
     names = [k for k in rewards if not k.startswith("_")]
     out: dict[str, Any] = {"splits": {}, "per_block": []}
-    for split in ("train", "test"):
-        m = split_mask(ids, split)
+    for split in objects.splits:
+        m = split_mask(ids, split, objects)
+        if not m.any():
+            continue
         rows = {}
         for a in names:
             r = rewards[a][:, m]  # [S, n]
@@ -114,8 +121,10 @@ def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE") -> di
                 rows[a]["paired_vs_" + reference] = mcnemar_exact(rewards[a][:k, m],
                                                                   rewards[reference][:k, m])
         out["splits"][split] = rows
-    for b in blocks.catalog():
+    for b in objects.blocks:
         m = ids == b.id
+        if not m.any():
+            continue
         for a in names:
             r = rewards[a][:, m]
             for s in range(r.shape[0]):
@@ -135,6 +144,10 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
              "DDPG-WCE against the approach, all seeds' episodes.", "", *unfinished_note(meta),
              "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
              "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
+    novel = summary["splits"].get("novel")
+    if novel:  # a set with novel objects: their own column and pairing, after the paper's
+        lines[-2] += " Novel (ours) | Novel paired vs DDPG-WCE |"
+        lines[-1] += "---|---|"
     episodes = meta.get("episodes")
     if isinstance(episodes, int) and episodes < FEW_EPISODES:
         lines[3:3] = [f"**{episodes} episodes per block: a smoke test, not a result.** One "
@@ -156,7 +169,13 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
         pt = te[a].get("paired_vs_DDPG-WCE")
         ptxt = (f"WCE-only {pt['b_only']}, {a}-only {pt['a_only']}, p = {pt['p_value']:.3g}"
                 if pt else "")
-        lines.append(f"| {a} | {cell(tr[a])} | {cell(te[a])} | {pp[0]} | {pp[1]} | {ptxt} |")
+        row = f"| {a} | {cell(tr[a])} | {cell(te[a])} | {pp[0]} | {pp[1]} | {ptxt} |"
+        if novel:
+            pn = novel[a].get("paired_vs_DDPG-WCE")
+            row += (f" {cell(novel[a])} | " + (f"WCE-only {pn['b_only']}, {a}-only "
+                                                f"{pn['a_only']}, p = {pn['p_value']:.3g}"
+                                                if pn else "") + " |")
+        lines.append(row)
     return "\n".join(lines) + "\n"
 
 
@@ -174,12 +193,15 @@ def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[
         w.writerows(summary["per_block"])
 
 
-def load(run: str) -> tuple[Any, Any, dict[str, Any], Path]:
-    """(env, nets, params, run_dir) of a trained run."""
+def load(run: str, objects: str | None = None) -> tuple[Any, Any, dict[str, Any], Path]:
+    """(env, nets, params, run_dir) of a trained run; `objects`: evaluate on this object set
+    instead of the run's own (the networks take any object: image in, grasp out)."""
     run_dir = runs.resolve_run(run)
     params = train.load_params(run_dir)
-    cfg = params["config"]
-    return GraspEnv(cfg.env), params["nets"], params, run_dir
+    env_cfg = params["config"].env
+    if objects is not None:
+        env_cfg = dataclasses.replace(env_cfg, objects=objects)
+    return GraspEnv(env_cfg), params["nets"], params, run_dir
 
 
 def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,
@@ -198,9 +220,13 @@ def unfinished_note(meta: dict[str, Any]) -> list[str]:
 
 
 def add_run_args(parser: argparse.ArgumentParser) -> None:
-    """--run and --out, as every command that reads a trained run takes them."""
+    """--run, --blocks and --out, as every command that reads a trained run takes them."""
     parser.add_argument("--run", default="latest",
                         help="run folder (name under experiments/runs/, path, or 'latest')")
+    parser.add_argument("--blocks", default=None, metavar="PATH",
+                        help="object set file to evaluate on (README 'Bring your own "
+                             "objects'; e.g. assets/novel.json adds a novel column); default: "
+                             "the run's own set (the paper's 18 blocks)")
     parser.add_argument("--out", default=None,
                         help="results folder (default experiments/results/<run name>)")
 
@@ -224,7 +250,9 @@ def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
         sharding.resolve_devices(args.devices)
         if check is not None:
             check(args)
-        loaded = load(args.run)
+        if args.blocks is not None:
+            blocks.load(args.blocks)  # a bad set file fails here, before any compile
+        loaded = load(args.run, args.blocks)
     except (ConfigError, ValueError) as e:
         parser.error(str(e))
     except Exception as e:  # missing/corrupt checkpoints
@@ -236,8 +264,9 @@ def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
 def main(argv: list[str] | None = None) -> int:
     parser = cli.ArgumentParser(
         prog="python -m wce_mjx.evaluate",
-        description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on all 18 "
-                    "blocks (Table I); writes experiments/results/<run>/table1.{md,json}, "
+        description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on every "
+                    "object of its set (the paper's 18 blocks, or --blocks) (Table I); "
+                    "writes experiments/results/<run>/table1.{md,json}, "
                     "table1_per_block.csv and table1_outcomes.npz (per-episode outcomes).")
     parser.add_argument("--approaches", default=",".join(APPROACHES),
                         help=f"comma-separated subset of {','.join(APPROACHES)}")
@@ -258,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         approaches = tuple(a for a in approaches if a != "SL")
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
-    summary = summarise(rewards)
+    summary = summarise(rewards, objects=env.objects)
     seeds = max(int(v.shape[0]) for k, v in rewards.items() if not k.startswith("_"))
     meta = meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else runs.RESULTS / run_dir.name

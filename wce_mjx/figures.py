@@ -59,7 +59,7 @@ def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TE
     half = env.config.workspace_half
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
     axes[0].imshow(np.asarray(obs[..., :3]))
-    axes[0].set_title(f"RGB: block_{block_id} ({blocks.block(block_id).name})")
+    axes[0].set_title(f"RGB: block_{block_id} ({env.objects.block(block_id).name})")
     axes[1].imshow(np.asarray(obs[..., 3]), cmap="gray")
     axes[1].set_title("depth (height above table)")
     im = axes[2].imshow(qmax, extent=(-half, half, -half, half), cmap="viridis", vmin=0, vmax=1)
@@ -144,10 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                              "'none' draws only Fig. 2")
     parser.add_argument("--out", default=None, help="results folder")
     parser.add_argument("--block", type=int, default=blocks.TEST_IDS[0],
-                        help="block id of the Fig. 1 state (default: the first test block)")
+                        help="block id of the Fig. 1 state, one of the run's object set "
+                             "(default: the catalog's first test block)")
     args = parser.parse_args(argv)
-    if not 1 <= args.block <= blocks.NUM_BLOCKS:
-        parser.error(f"--block: must be in 1..{blocks.NUM_BLOCKS}, got {args.block}")
     if args.run == "none":
         out = Path(args.out or runs.RESULTS / "figures")
         out.mkdir(parents=True, exist_ok=True)
@@ -159,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    if args.block not in env.block_ids:
+        parser.error(f"--block: {args.block} is not an object of the run's set "
+                     f"{env.objects.path.name} (ids {', '.join(map(str, env.block_ids))})")
     out = Path(args.out) if args.out else runs.RESULTS / run_dir.name
     out.mkdir(parents=True, exist_ok=True)
     critic0 = jax.tree_util.tree_map(lambda x: x[0], params["critic"])

@@ -38,16 +38,22 @@ def search_config(base: SearchConfig, name: str) -> SearchConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Episodes:
-    """The evaluation set: `episodes` placements of each of the 18 blocks."""
+    """The evaluation set: `episodes` placements of each object (the catalog: 18 blocks)."""
 
-    block_ids: np.ndarray  # int32 [E] (E = 18 * episodes), block-major
+    block_ids: np.ndarray  # int32 [E] (E = objects * episodes), block-major
     states: Any  # env.State with leading [E]
     obs: jax.Array  # uint8 [E, S, S, 4]
 
 
-def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] = tuple(
-        range(1, blocks.NUM_BLOCKS + 1))) -> Episodes:
-    ids = np.repeat(np.asarray(block_ids, np.int32), cfg.episodes)
+def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] | None = None
+                  ) -> Episodes:
+    """`cfg.episodes` placements of each of `block_ids` (default: every object of the env's
+    set, in the set's order). Episode i's placement comes from key i of one split of
+    cfg.placement_seed, and JAX's split is prefix-stable, so a set that begins with the
+    catalog (assets/novel.json includes it) places the catalog's blocks exactly as the
+    catalog alone does: their Table I columns are the same episodes."""
+    ids = np.repeat(np.asarray(env.block_ids if block_ids is None else block_ids, np.int32),
+                    cfg.episodes)
     keys = jax.random.split(jax.random.PRNGKey(cfg.placement_seed), len(ids))
     states = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(ids))
     obs = jax.jit(jax.vmap(env.observe))(states)
@@ -175,9 +181,10 @@ class Evaluator:
         return np.asarray(reward).reshape(s, e)
 
 
-def split_mask(block_ids: np.ndarray, split: str) -> np.ndarray:
-    ids = blocks.TRAIN_IDS if split == "train" else blocks.TEST_IDS
-    return np.isin(block_ids, ids)
+def split_mask(block_ids: np.ndarray, split: str,
+               objects: blocks.ObjectSet | None = None) -> np.ndarray:
+    """Which entries of block_ids [E] are objects of `split` in `objects` (the catalog)."""
+    return np.isin(block_ids, (objects or blocks.load()).split_ids(split))
 
 
 # ----------------------------------------------------------------------------- during training
@@ -191,7 +198,8 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
                        ) -> Callable[[Any], dict[str, np.ndarray]]:
     """state -> per-seed [S] rates on held-out placements (a placement seed that neither
     training nor `wce_mjx.evaluate` uses): 'actor_success' and 'wce_success' (DDPG-WCE) on the
-    training blocks, 'test_actor_success' and 'test_wce_success' on the test blocks, and with
+    training blocks, 'test_actor_success' and 'test_wce_success' on the test blocks (a set's
+    novel objects are left out: nothing is tuned on them), and with
     eval_auc_grasps > 0 'critic_auc', the critic's ROC AUC on that many uniform random grasps
     of the training blocks (does it rank grasps it was not steered towards?)."""
     ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
@@ -201,13 +209,14 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
 
     def progress(state: Any) -> dict[str, np.ndarray]:
         if "episodes" not in cache:  # rendered on first use, not when the run is built
-            cache["episodes"] = make_episodes(env, ecfg)  # all 18 blocks
+            cache["episodes"] = make_episodes(  # the train and test objects (catalog: all)
+                env, ecfg, tuple(b.id for b in env.objects.blocks if b.split != "novel"))
             if cfg.eval_auc_grasps:
                 cache["grasps"] = uniform_grasps(
                     GraspTask(env), jax.random.PRNGKey(PROGRESS_AUC_SEED), cfg.eval_auc_grasps,
                     min(cfg.eval_auc_grasps, 1024))
         episodes = cache["episodes"]
-        test = split_mask(episodes.block_ids, "test")
+        test = split_mask(episodes.block_ids, "test", env.objects)
         ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
         out = {}
         for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE")):

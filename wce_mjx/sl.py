@@ -46,16 +46,19 @@ def _symmetries(cells: np.ndarray) -> list[np.ndarray]:
     return found
 
 
-def grasp_table() -> tuple[np.ndarray, np.ndarray]:
-    """Every block's target grasps in its frame, with symmetric images, deduplicated.
+def grasp_table(objects: blocks.ObjectSet | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every object's target grasps in its frame, with symmetric images (a polycube's; a
+    mesh's grasps are taken as given), deduplicated; `objects` defaults to the catalog.
 
-    -> (grasps float32 [18, G, 3] as (x m, y m, yaw rad), valid bool [18, G]).
+    -> (grasps float32 [N, G, 3] as (x m, y m, yaw rad), valid bool [N, G]), row i = the
+    set's i-th object (the catalog: block id i + 1).
     """
+    objects = objects or blocks.load()
     per_block = []
-    for b in blocks.catalog():
-        cells = np.asarray(b.cells, float)
+    for b in objects.blocks:
+        syms = _symmetries(np.asarray(b.cells, float)) if b.cells else [np.eye(2)]
         out: list[tuple[float, float, float]] = []
-        for m in _symmetries(cells):
+        for m in syms:
             for x, y, yaw in b.grasps:
                 p = m @ np.array([x, y])
                 d = m @ np.array([math.cos(yaw), math.sin(yaw)])  # closing-axis direction
@@ -64,9 +67,9 @@ def grasp_table() -> tuple[np.ndarray, np.ndarray]:
                            and abs(blocks.wrap_yaw(g[2] - o[2])) < 1e-6 for o in out):
                     out.append(g)
         per_block.append(out)
-    g_max = max(len(o) for o in per_block)
-    table = np.zeros((blocks.NUM_BLOCKS, g_max, 3), np.float32)
-    valid = np.zeros((blocks.NUM_BLOCKS, g_max), bool)
+    g_max = max([1] + [len(o) for o in per_block])
+    table = np.zeros((len(per_block), g_max, 3), np.float32)
+    valid = np.zeros((len(per_block), g_max), bool)
     for i, o in enumerate(per_block):
         table[i, :len(o)] = o
         valid[i, :len(o)] = True
@@ -110,8 +113,8 @@ class SLTrainer:
     env: Any  # wce_mjx.env.GraspEnv
     block_ids: tuple[int, ...]
     tx: optax.GradientTransformation
-    grasps: jax.Array  # [18, G, 3]
-    grasps_valid: jax.Array  # [18, G]
+    grasps: jax.Array  # [N, G, 3], row = env.row(block id)
+    grasps_valid: jax.Array  # [N, G]
 
     def batch(self, key: chex.PRNGKey) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Rendered observations [B, S, S, 4], target actions [B, G, 3], valid [B, G]."""
@@ -121,8 +124,9 @@ class SLTrainer:
         states = jax.vmap(self.env.reset)(jax.random.split(k_pose, n), ids)
         obs = jax.vmap(self.env.observe)(states)
         half = self.env.config.workspace_half
-        targets = jax.vmap(world_targets, (0, 0, None))(states.pose, self.grasps[ids - 1], half)
-        return obs, targets, self.grasps_valid[ids - 1]
+        rows = jax.vmap(self.env.row)(ids)
+        targets = jax.vmap(world_targets, (0, 0, None))(states.pose, self.grasps[rows], half)
+        return obs, targets, self.grasps_valid[rows]
 
     def loss(self, params: Params, obs: jax.Array, targets: jax.Array,
              valid: jax.Array) -> jax.Array:
@@ -151,9 +155,16 @@ class SLTrainer:
 
 
 def make_sl_trainer(cfg: SLConfig, nets: Networks, env: Any,
-                    block_ids: tuple[int, ...] = blocks.TRAIN_IDS) -> SLTrainer:
+                    block_ids: tuple[int, ...] = ()) -> SLTrainer:
+    """The SL trainer on `block_ids` (default: the env's training objects, which all need
+    predefined grasps: ValueError otherwise)."""
     cfg.validate()
-    table, valid = grasp_table()
+    block_ids = tuple(block_ids) or env.objects.train_ids
+    missing = [env.objects.block(b).name for b in block_ids if not env.objects.block(b).grasps]
+    if missing:
+        raise ValueError(f"{env.objects.path.name}: SL trains on predefined grasps, and "
+                         f"{', '.join(missing)} have none (add \"grasps\", or train_sl=false)")
+    table, valid = grasp_table(env.objects)
     return SLTrainer(cfg=cfg, nets=nets, env=env, block_ids=tuple(block_ids),
                      tx=adam_l2(cfg.lr, cfg.l2), grasps=jnp.asarray(table),
                      grasps_valid=jnp.asarray(valid))

@@ -393,6 +393,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="stop after the first chunk that ends past MIN minutes of "
                              "wall-clock, with a checkpoint; continue later with --resume (for "
                              "job slots of fixed length)")
+    parser.add_argument("--blocks", default=None, metavar="PATH",
+                        help="object set file to train on (README 'Bring your own objects'); "
+                             "the same as --env.objects; default: the paper's 18 blocks "
+                             "(assets/blocks.json)")
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
     sharding.add_device_args(parser)
     cli.add_config_args(parser, TrainConfig, skip=("preset",))
@@ -409,6 +413,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--time-limit must be > 0 minutes, got {args.time_limit}")
     try:
         given = cli.overrides(args, TrainConfig, skip=("preset",))
+        if args.blocks is not None:
+            if "env.objects" in given and given["env.objects"] != args.blocks:
+                raise ConfigError("--blocks and --env.objects name different object sets")
+            given["env.objects"] = args.blocks
         if args.resume:
             if given:
                 raise ConfigError(f"--resume takes the run's own config; do not also pass "
