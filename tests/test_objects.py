@@ -75,14 +75,15 @@ def test_sets_load_with_their_splits_and_parts(custom_env):
 
 def test_mixed_batch_grasps_agree_with_native_mujoco(custom_env):
     """One compiled call over catalog, novel, custom polycube and mesh objects: every good
-    grasp lifts its object, every bad one (6 cm beside it) does not, in MJX and in C MuJoCo
-    on the object's own model."""
+    grasp lifts its object, every bad one (beside it: the nearer finger clears it) does not,
+    in MJX and in C MuJoCo on the object's own model."""
     env = custom_env
     cases = []  # (block id, grasp in block frame, expected success)
-    for bid in (3, 13, 24, 25, 26, 40, 41):
+    for bid in (3, 13, *range(19, 27), 40, 41):  # every novel object's first grasp too
         b = env.objects.block(bid)
         cases.append((bid, b.grasps[0], 1.0))
-        cases.append((bid, (0.0, 0.11 if bid in (3, 40) else 0.09, 0.0), 0.0))
+        reach = float(np.hypot(*b.footprint.T).max())  # the nearer finger clears the object
+        cases.append((bid, (0.0, reach + 0.055, 0.0), 0.0))
     pose = jnp.array([0.02, -0.03, 0.5])
     states = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[
         env.reset(jax.random.PRNGKey(0), bid, pose) for bid, _, _ in cases])
