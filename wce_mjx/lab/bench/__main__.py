@@ -5,6 +5,7 @@
     python -m wce_mjx.lab.bench world camera    # a subset
     python -m wce_mjx.lab.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
     python -m wce_mjx.lab.bench profile         # where a training chunk's device time goes
+    python -m wce_mjx.lab.bench step            # where an MJX grasp episode's time goes
     python -m wce_mjx.lab.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
 Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
@@ -25,7 +26,7 @@ from wce_mjx.lab.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
 # by name only: multi-GPU scaling; training time breakdown; a profiler trace of the chunks
-EXTRA = ("scaling", "overhead", "profile")
+EXTRA = ("scaling", "overhead", "profile", "step")
 
 
 def main(argv: list[str] | None = None) -> int:

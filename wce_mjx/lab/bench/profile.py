@@ -51,6 +51,7 @@ def union_us(intervals: list[tuple[float, float]]) -> float:
     return total
 
 
+_LOOP = re.compile(r"(while|conditional)(\.\d+)?$")
 _HLO_LINE = re.compile(r'^\s*(?:ROOT\s+)?%?([\w.\-]+) = .*?op_name="([^"]+)"', re.M)
 
 
@@ -60,15 +61,17 @@ def op_names(hlo_text: str) -> dict[str, str]:
     return {m.group(1): m.group(2) for m in _HLO_LINE.finditer(hlo_text)}
 
 
-def scope_of(op_name: str) -> str:
-    """The innermost trainer scope (SCOPES) among the name stack's components."""
+def scope_of(op_name: str, scopes: tuple[str, ...] = SCOPES) -> str:
+    """The innermost scope of `scopes` (default the trainers', SCOPES) among the name stack's
+    components."""
     parts = op_name.split("/")
-    found = [(i, p) for i, p in enumerate(parts) if p in SCOPES]
+    found = [(i, p) for i, p in enumerate(parts) if p in scopes]
     return max(found)[1] if found else "unattributed"
 
 
 def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str] | None = None,
-                    top: int = 25) -> dict[str, Any]:
+                    top: int = 25, scopes: tuple[str, ...] = SCOPES,
+                    skip_loops: bool = False) -> dict[str, Any]:
     """Kernel statistics per iteration from Trace Event Format events (perfetto JSON).
 
     The device is the process named "/device:..." (a GPU), or "/host:CPU" without one. On a
@@ -76,7 +79,8 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
     XLA ops and modules); on the CPU, the events that name an HLO op (args "hlo_op"; a while
     loop's op then contains its body's, so CPU scope totals count nested ops twice). ops:
     instruction name -> op_name (`op_names`), to attribute each kernel, by its "hlo_op"
-    argument or else its name, to a scope."""
+    argument or else its name, to a scope of `scopes`. skip_loops: leave out the CPU events of
+    while / conditional ops (they contain their bodies' events: counted once, not twice)."""
     names: dict[tuple[Any, Any], str] = {}
     procs: dict[Any, str] = {}
     for e in events:
@@ -94,7 +98,8 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
         t[1] += e.get("dur", 0.0)
     streams = [e for e in complete
                if names.get((e["pid"], e.get("tid")), "").lower().startswith("stream")]
-    kernels = streams or [e for e in complete if "hlo_op" in e.get("args", {})]
+    kernels = streams or [e for e in complete if "hlo_op" in e.get("args", {})
+                          and not (skip_loops and _LOOP.match(e.get("name", "")))]
     ops = ops or {}
     per_name: dict[str, list[float]] = collections.defaultdict(lambda: [0, 0.0])
     per_scope: dict[str, float] = collections.defaultdict(float)
@@ -103,7 +108,7 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
         n[0] += 1
         n[1] += e.get("dur", 0.0)
         op = e.get("args", {}).get("hlo_op", e.get("name", ""))
-        per_scope[scope_of(ops.get(op, ""))] += e.get("dur", 0.0)
+        per_scope[scope_of(ops.get(op, ""), scopes)] += e.get("dur", 0.0)
     busy = union_us([(e["ts"], e["ts"] + e.get("dur", 0.0)) for e in kernels])
     span = (max(e["ts"] + e.get("dur", 0.0) for e in kernels)
             - min(e["ts"] for e in kernels)) if kernels else 0.0
