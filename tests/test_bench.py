@@ -85,3 +85,35 @@ def test_markdown_tables_show_dicts_inline_and_lists_as_their_own_tables(tmp_pat
     text = md.read_text()
     assert "| phase | seeds | by_scope |" in text and "| ddpg | 5 | update 1.5 |" in text
     assert "top (phase ddpg, seeds 5):" in text and "| fusion.1 | 0.25 |" in text
+
+
+def test_step_profile_names_collision_and_make_constraint_and_counts_loops_once():
+    import jax
+    import jax.numpy as jnp
+
+    from wce_mjx import env as E
+    from wce_mjx.lab.bench import step
+
+    env = E.GraspEnv()
+    states = E.State(block_id=jnp.array([3, 5]), pose=jnp.zeros((2, 3)))
+    actions = jnp.zeros((2, 3))
+
+    def text() -> str:
+        return jax.jit(jax.vmap(env.grasp)).lower(states, actions).as_text(debug_info=True)
+
+    plain = text()
+    with step.scoped_stages():
+        scoped = text()
+    assert "/collision/" in scoped and "/make_constraint/" in scoped
+    assert "/collision/" not in plain and "/solve/" in plain  # MJX's own scopes stay
+    assert "/collision/" not in text()  # restored on exit
+    # CPU traces: a while op's event contains its body's; skip_loops counts each op once
+    meta = [{"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/host:CPU"}}]
+    ev = [{"ph": "X", "pid": 2, "tid": 1, "name": n, "ts": ts, "dur": d, "args": {"hlo_op": n}}
+          for n, ts, d in (("while.3", 0, 100), ("fusion.1", 10, 60), ("fusion.2", 70, 30))]
+    ops = {"while.3": "jit(f)/step/forward/solve/while", "fusion.1": "jit(f)/solve/x",
+           "fusion.2": "jit(f)/fwd_position/collision/y"}
+    both = profile.summarise_trace(meta + ev, 1, ops, scopes=step.STAGES)
+    once = profile.summarise_trace(meta + ev, 1, ops, scopes=step.STAGES, skip_loops=True)
+    assert both["by_scope"]["solve"] == pytest.approx(0.16)
+    assert once["by_scope"] == pytest.approx({"solve": 0.06, "collision": 0.03})
