@@ -379,8 +379,8 @@ def _make_block(entry: dict, where: _Where, density: float, base: Path,
         footprint=fp, parts=parts, mesh_file=mesh_file, surface=surface)
 
 
-def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float, int]:
-    """Blocks of one set file (its includes first), its density and max_cells."""
+def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float]:
+    """Blocks of one set file (its includes first) and its density."""
     if path in seen:
         raise ObjectSetError(f"{path}: \"include\" loops back to {seen[-1]}")
     if not path.is_file():
@@ -411,7 +411,7 @@ def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float, int]:
         inc = data["include"]
         if not isinstance(inc, str) or not inc:
             raise top.fail("include", "must be the file name of another object set")
-        inner, inner_density, _ = _read((path.parent / inc).resolve(), (*seen, path))
+        inner, inner_density = _read((path.parent / inc).resolve(), (*seen, path))
         if abs(inner_density - float(density)) > 1e-9:
             raise top.fail("density_kg_m3", f"{density} differs from the included set's "
                            f"{inner_density}")
@@ -441,7 +441,7 @@ def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float, int]:
             raise where.fail("id", f"duplicate id {e['id']} (ids must be unique in the set, "
                              "includes too)")
         out.append(_make_block(e, where, float(density), path.parent, max_cells))
-    return out, float(density), max_cells
+    return out, float(density)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -586,7 +586,7 @@ def resolve(path: str | Path | None) -> Path:
 
 @functools.lru_cache(maxsize=16)
 def _load_resolved(path: Path, mtime_ns: int) -> ObjectSet:
-    blks, dens, _ = _read(path, ())
+    blks, dens = _read(path, ())
     return ObjectSet(blocks=tuple(blks), path=path, density=dens)
 
 

@@ -51,7 +51,8 @@ def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] | None =
     set, in the set's order). Episode i's placement comes from key i of one split of
     cfg.placement_seed, and JAX's split is prefix-stable, so a set that begins with the
     catalog (assets/novel.json includes it) places the catalog's blocks exactly as the
-    catalog alone does: their Table I columns are the same episodes."""
+    catalog alone does (the searches' noise is drawn per batch, so a search may still
+    differ on a few of those episodes)."""
     ids = np.repeat(np.asarray(env.block_ids if block_ids is None else block_ids, np.int32),
                     cfg.episodes)
     keys = jax.random.split(jax.random.PRNGKey(cfg.placement_seed), len(ids))
