@@ -86,11 +86,12 @@ def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
 
     # a grasp as frames: block 3 (I3; else the set's first polycube with a grasp: the frames
     # draw boxes), its predefined grasp
+    has = np.array([bool(b.grasps) for b in objs])
+    summary = {"predefined_success": float(reward[:n][has].mean()) if has.any()
+               else float("nan"), "random_success": float(reward[n:].mean()), "batch_s": sim_s}
     shown_objs = [i for i, b in enumerate(objs) if b.cells and b.grasps]
-    with_grasp = [b.grasps for b in objs]
     if not shown_objs:
-        return {"predefined_success": float(reward[:n][[bool(g) for g in with_grasp]].mean()),
-                "random_success": float(reward[n:].mean()), "batch_s": sim_s}
+        return summary
     g = env.block_ids.index(3) if 3 in env.block_ids and objs[env.block_ids.index(3)].cells \
         else shown_objs[0]
     st = jax.tree_util.tree_map(lambda x: x[g], states)
@@ -119,9 +120,7 @@ def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
     fig.tight_layout()
     fig.savefig(out / "grasp_height.png", dpi=100)
     plt.close(fig)
-    has = np.array([bool(gr) for gr in with_grasp])
-    return {"predefined_success": float(reward[:n][has].mean()) if has.any() else float("nan"),
-            "random_success": float(reward[n:].mean()), "batch_s": sim_s}
+    return summary
 
 
 def main(argv: list[str] | None = None) -> int:
