@@ -47,5 +47,9 @@ learning-check: setup
 ablate: setup
 	$(PY) -m wce_mjx.ablate --run $(RUN) $(ARGS)
 
+# The paper's whole experiment (a GPU); run it again to continue. CPU: ARGS="--preset smoke"
+reproduce: setup
+	$(PY) -m wce_mjx.reproduce $(ARGS)
+
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -22,6 +22,9 @@ from wce_mjx import blocks, cli, evaluate, runs
 
 VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
 LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}
+FIGURES = (("train", "fig4_ablation_train.png", "Fig. 4: success on training blocks"),
+           ("test", "fig5_ablation_test.png", "Fig. 5: success on testing blocks"),
+           ("novel", "ablation_novel.png", "success on novel objects"))  # (split, file, title)
 
 
 def per_block_rates(rewards: dict[str, np.ndarray], objects: blocks.ObjectSet | None = None
@@ -93,11 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.write_results(out_dir, "ablation", summary, meta, md, rewards)
     rates = per_block_rates(rewards, env.objects)
     r = cfg.search.iterations
-    figs = [("train", "fig4_ablation_train.png", "Fig. 4: success on training blocks"),
-            ("test", "fig5_ablation_test.png", "Fig. 5: success on testing blocks"),
-            ("novel", "ablation_novel.png", "success on novel objects")]
     written = []
-    for split, name, title in figs:
+    for split, name, title in FIGURES:
         if split in summary["splits"]:
             plot(rates, split, out_dir / name, f"{title} (R = {r})", env.objects)
             written.append(name)

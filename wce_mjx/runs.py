@@ -191,6 +191,73 @@ def card() -> str:
     return f"{d.device_kind} x{jax.device_count()}"
 
 
+# ----------------------------------------------------------------------------- compiles
+
+_BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"  # a compile or a cache read
+_CACHE_HIT = "/jax/compilation_cache/cache_hits"
+_COMPILES: dict[str, Any] = {"count": 0, "seconds": 0.0, "cache_hits": 0, "by_name": {}}
+_LISTENING: list[bool] = []
+
+
+def _on_duration(event: str, duration: float, **kwargs: Any) -> None:
+    if event == _BACKEND_COMPILE:
+        _COMPILES["count"] += 1
+        _COMPILES["seconds"] += duration
+        name = str(kwargs.get("fun_name", "?"))
+        n, s = _COMPILES["by_name"].get(name, (0, 0.0))
+        _COMPILES["by_name"][name] = (n + 1, s + duration)
+
+
+def _on_event(event: str, **kwargs: Any) -> None:
+    if event == _CACHE_HIT:
+        _COMPILES["cache_hits"] += 1
+
+
+class CompileCounter:
+    """Counts the XLA programs compiled inside a `with` block (JAX's monitoring events):
+    `count`, `seconds` (backend compile time; a persistent-cache hit counts as a program
+    loaded, with its read time), `cache_hits`, and per jitted function name."""
+
+    def __enter__(self) -> CompileCounter:
+        if not _LISTENING:
+            jax.monitoring.register_event_duration_secs_listener(_on_duration)
+            jax.monitoring.register_event_listener(_on_event)
+            _LISTENING.append(True)
+        self._start = (_COMPILES["count"], _COMPILES["seconds"], _COMPILES["cache_hits"],
+                       dict(_COMPILES["by_name"]))
+        self.count, self.seconds, self.cache_hits, self.by_name = 0, 0.0, 0, {}
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        c0, s0, h0, names0 = self._start
+        self.count = _COMPILES["count"] - c0
+        self.seconds = _COMPILES["seconds"] - s0
+        self.cache_hits = _COMPILES["cache_hits"] - h0
+        for name, (n, s) in _COMPILES["by_name"].items():
+            n0, t0 = names0.get(name, (0, 0.0))
+            if n > n0:
+                self.by_name[name] = (n - n0, s - t0)
+
+    def summary(self, top: int = 8) -> dict[str, Any]:
+        """JSON-able: count, seconds, cache_hits and the `top` functions by compile time."""
+        ranked = sorted(self.by_name.items(), key=lambda kv: -kv[1][1])[:top]
+        return {"count": self.count, "seconds": round(self.seconds, 2),
+                "cache_hits": self.cache_hits,
+                "top": [{"fun": k, "count": n, "seconds": round(s, 2)} for k, (n, s) in ranked]}
+
+
+def use_compilation_cache(path: Path) -> None:
+    """JAX's persistent compilation cache in `path`, unless one is configured already
+    (JAX_COMPILATION_CACHE_DIR): a resumed command loads the programs an earlier one compiled
+    instead of compiling them again. Call before anything compiles."""
+    if jax.config.jax_compilation_cache_dir:
+        return
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
 def provenance() -> dict[str, Any]:
     return {
         "card": card(),
