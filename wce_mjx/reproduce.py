@@ -3,15 +3,20 @@
 Stages, in order, each writing its results into the results folder the moment it ends (so any
 prefix of the run is usable on its own):
 
-  train     DDPG for every seed (one compiled program) and SL (`--sl_seeds`, default 1), with
-            progress evaluations for the training curves (`wce_mjx.train.train`)
-  export    the trained parameters alone, small enough to move (`<run>/export/`)
-  table1    SL, DDPG, CE, DDPG-CE, DDPG-WCE on every object of the evaluation set (default
-            assets/novel.json: the paper's 18 blocks plus a novel column), shared placements,
-            paired McNemar tests (`wce_mjx.evaluate`'s files: table1.md/json/csv/npz)
-  ablation  WCE without each enhancement, and CE (Figs. 4, 5); DDPG-WCE and CE are table1's
-            episodes, not run twice
-  figures   Figs. 1, 2 and the training curves
+  ddpg       DDPG for every seed (one compiled program), with progress evaluations for the
+             training curves (`wce_mjx.train.train`)
+  table1     DDPG, CE, DDPG-CE, DDPG-WCE on every object of the evaluation set (default
+             assets/novel.json: the paper's 18 blocks plus a novel column), shared placements,
+             paired McNemar tests (`wce_mjx.evaluate`'s files: table1.md/json/csv/npz)
+  ablation   WCE without each enhancement, and CE (Figs. 4, 5); DDPG-WCE and CE are table1's
+             episodes, not run twice
+  figures    Figs. 1, 2 and the training curves
+  sl         the supervised baseline (`--sl_seeds`, default 1)
+  table1_sl  Table I again with SL's row (the other rows' episodes are kept, not rerun)
+  export     the trained parameters alone, small enough to move (`<run>/export/`)
+
+SL comes after the DDPG results because it is the baseline: a run cut short still has
+DDPG-WCE's Table I and ablation.
 
 `provenance.json` in the results folder records, per stage, its wall-clock, the XLA programs it
 compiled (count and seconds; persistent-cache hits apart), the card, the date and the commit.
@@ -47,7 +52,7 @@ import numpy as np
 from wce_mjx import ablate, blocks, checkpoints, cli, evaluate, figures, rollout, runs, train
 from wce_mjx.config import ConfigError, EvalConfig, TrainConfig
 
-STAGES = ("train", "export", "table1", "ablation", "figures")
+STAGES = ("ddpg", "table1", "ablation", "figures", "sl", "table1_sl", "export")
 ABLATION_ONLY = tuple(v for v in ablate.VARIANTS if v not in evaluate.APPROACHES)
 NOVEL_SET = blocks.ASSET.parent / "novel.json"
 STOPPED = 130
@@ -220,11 +225,18 @@ class Evaluation:
         self.chunk = rollout.grasp_batch(plan.eval.grasp_chunk)
         self._grasp = jax.jit(jax.vmap(self.env.grasp))
 
+    def reload(self) -> None:
+        """The run's newest parameters (after a training stage)."""
+        self.params = train.load_params(self.plan.run_dir)
+        self.ev.params = self.params
+
     def run(self, names: tuple[str, ...], state: EvalState,
             log: Callable[[str], None]) -> dict[str, np.ndarray]:
         """Rewards [S, E] of each approach; stops (Stopped) past the plan's deadline at an
         approach or grasp-chunk boundary, with everything done so far saved in `state`."""
         t0 = time.time()
+        e = len(self.episodes.block_ids)
+        out = {}
         for i, name in enumerate(names):
             if f"actions/{name}" not in state.arrays:
                 self.plan.check_time(f"before the actions of {name}")
@@ -232,37 +244,27 @@ class Evaluation:
                                                                              self.episodes))
                 state.save()
                 log(f"actions of {name} ({i + 1}/{len(names)}) after {time.time() - t0:.1f} s")
-        # every (approach, seed, episode) in one flat list, grasped in equal chunks
-        e = len(self.episodes.block_ids)
-        flat = np.concatenate([state.arrays[f"actions/{n}"].reshape(-1, 3) for n in names])
-        episode = np.concatenate([np.tile(np.arange(e), state.arrays[f"actions/{n}"].shape[0])
-                                  for n in names])
-        n = len(flat)
-        chunks = -(-n // self.chunk)
-        rewards = state.arrays.get("rewards", np.full(n, -1, np.int8))
-        if len(rewards) != n:
-            rewards = np.full(n, -1, np.int8)
-        for c in range(chunks):
-            lo, hi = c * self.chunk, min((c + 1) * self.chunk, n)
-            if (rewards[lo:hi] >= 0).all():
-                continue
-            self.plan.check_time(f"before grasp chunk {c + 1}/{chunks}")
-            pad = self.chunk - (hi - lo)  # the last chunk repeats its last item
-            idx = np.concatenate([episode[lo:hi], np.repeat(episode[hi - 1], pad)])
-            acts = np.concatenate([flat[lo:hi], np.repeat(flat[hi - 1:hi], pad, 0)])
-            states = jax.tree_util.tree_map(lambda x, idx=idx: x[idx], self.episodes.states)
-            r, _ = self._grasp(states, jax.numpy.asarray(acts))
-            rewards[lo:hi] = np.asarray(r)[: hi - lo] > 0.5
-            state.arrays["rewards"] = rewards
-            state.save()
-            done = hi / n
-            spent = time.time() - t0
-            log(f"grasps {hi}/{n} ({100 * done:.0f}%) after {spent:.1f} s")
-        out, lo = {}, 0
-        for name in names:
-            s = state.arrays[f"actions/{name}"].shape[0]
-            out[name] = rewards[lo:lo + s * e].reshape(s, e).astype(np.float32)
-            lo += s * e
+            acts = state.arrays[f"actions/{name}"]  # [S, E, 3]
+            flat = acts.reshape(-1, 3)
+            episode = np.tile(np.arange(e), acts.shape[0])
+            n = len(flat)
+            rewards = state.arrays.get(f"rewards/{name}", np.full(n, -1, np.int8))
+            chunks = -(-n // self.chunk)
+            for c in range(chunks):
+                lo, hi = c * self.chunk, min((c + 1) * self.chunk, n)
+                if (rewards[lo:hi] >= 0).all():
+                    continue
+                self.plan.check_time(f"before grasp chunk {c + 1}/{chunks} of {name}")
+                pad = self.chunk - (hi - lo)  # the last chunk repeats its last item
+                idx = np.concatenate([episode[lo:hi], np.repeat(episode[hi - 1], pad)])
+                a = np.concatenate([flat[lo:hi], np.repeat(flat[hi - 1:hi], pad, 0)])
+                states = jax.tree_util.tree_map(lambda x, idx=idx: x[idx], self.episodes.states)
+                r, _ = self._grasp(states, jax.numpy.asarray(a))
+                rewards[lo:hi] = np.asarray(r)[: hi - lo] > 0.5
+                state.arrays[f"rewards/{name}"] = rewards
+                state.save()
+                log(f"grasps of {name}: {hi}/{n} after {time.time() - t0:.1f} s")
+            out[name] = rewards.reshape(acts.shape[:2]).astype(np.float32)
         out["_block_ids"] = self.episodes.block_ids
         return out
 
@@ -290,16 +292,19 @@ class Reproduction:
 
     def done(self, stage: str) -> bool:
         """Finished before, with its results still in the results folder."""
-        files = {"train": ["metrics.jsonl", "summary.json"], "export": [],
-                 "table1": ["table1.json", "table1_outcomes.npz"],
+        files = {"ddpg": ["metrics.jsonl"], "table1": ["table1.json", "table1_outcomes.npz"],
                  "ablation": ["ablation.json", "ablation_outcomes.npz"],
-                 "figures": ["figures.json"]}[stage]
-        return self.prov.done(stage) and all((self.plan.out / f).exists() for f in files)
+                 "figures": ["figures.json"], "table1_sl": ["table1.json"]}.get(stage, [])
+        return (self.prov.data["stages"].get(stage, {}).get("status") in ("done", "skipped")
+                and all((self.plan.out / f).exists() for f in files))
 
     def run(self) -> int:
         for stage in STAGES:
             if self.done(stage):
                 self.log(f"{stage}: done before")
+                continue
+            if stage in ("sl", "table1_sl") and not self.plan.train.train_sl:
+                self.prov.record(stage, "skipped", 0.0, {}, why="train_sl false")
                 continue
             t0 = time.time()
             counter = runs.CompileCounter()
@@ -324,14 +329,22 @@ class Reproduction:
             if (self.plan.run_dir / f).exists():
                 shutil.copy(self.plan.run_dir / f, self.plan.out / f)
 
-    def stage_train(self) -> dict[str, Any]:
-        left = self.plan.left_s()
-        summary = train.train(self.plan.train, self.plan.run_dir, time_limit_s=left)
+    def _train(self, phase: str) -> dict[str, Any]:
+        summary = train.train(self.plan.train, self.plan.run_dir, time_limit_s=self.plan.left_s(),
+                              only=(phase,))
         self._copy_run_files()
         if summary.get("stopped"):
-            raise Stopped("training reached the time limit at a chunk boundary")
-        return {"phases": {k: {"iteration": v["iteration"], "total_wall_s": v["total_wall_s"]}
-                           for k, v in summary["phases"].items()}}
+            raise Stopped(f"{phase} training reached the time limit at a chunk boundary")
+        s = summary["phases"][phase]
+        if self._evaluation is not None:  # new parameters, the same compiled programs
+            self._evaluation.reload()
+        return {"iteration": s["iteration"], "total_wall_s": s["total_wall_s"]}
+
+    def stage_ddpg(self) -> dict[str, Any]:
+        return self._train("ddpg")
+
+    def stage_sl(self) -> dict[str, Any]:
+        return self._train("sl")
 
     def stage_export(self) -> dict[str, Any]:
         return {"export": str(train.export_params(self.plan.run_dir))}
@@ -348,16 +361,21 @@ class Reproduction:
         summary = evaluate.summarise(rewards, objects=ev.env.objects)
         return rewards, summary, ev, time.time() - t0
 
-    def stage_table1(self) -> dict[str, Any]:
-        names = evaluate.APPROACHES if "sl" in self.evaluation().params else tuple(
-            a for a in evaluate.APPROACHES if a != "SL")
+    def _table1(self, names: tuple[str, ...]) -> dict[str, Any]:
         rewards, summary, ev, wall = self._evaluate("table1", names, {})
         meta = evaluate.meta_for(self.plan.run_dir, self.plan.eval, int(rewards["DDPG"].shape[0]),
                                  wall, ev.params.get("trained"))
         md = evaluate.table1_markdown(summary, meta)
         evaluate.write_results(self.plan.out, "table1", summary, meta, md, rewards)
         print(md, flush=True)
-        return {"episodes": int(len(ev.episodes.block_ids))}
+        return {"approaches": list(names), "episodes": int(len(ev.episodes.block_ids))}
+
+    def stage_table1(self) -> dict[str, Any]:
+        return self._table1(tuple(a for a in evaluate.APPROACHES if a != "SL"))
+
+    def stage_table1_sl(self) -> dict[str, Any]:
+        figures.training_curves(self.plan.run_dir, self.plan.out / "training_curves.png")
+        return self._table1(evaluate.APPROACHES)
 
     def stage_ablation(self) -> dict[str, Any]:
         table1 = runs.load_outcomes(self.plan.out / "table1_outcomes.npz")
@@ -396,8 +414,8 @@ class Reproduction:
 def parser() -> argparse.ArgumentParser:
     p = cli.ArgumentParser(
         prog="python -m wce_mjx.reproduce",
-        description="The paper's whole experiment as ordered, resumable stages (train, export, "
-                    "table1, ablation, figures) into one results folder. Run the same command "
+        description="The paper's whole experiment as ordered, resumable stages ("
+                    + ", ".join(STAGES) + ") into one results folder. Run the same command "
                     "again to continue a run stopped by --time-limit or Ctrl-C.",
         epilog="Defaults per preset (on top of the preset's training config): "
                + "; ".join(f"{k}: {', '.join(f'--{a} {b}' for a, b in v['train'].items())}, "

@@ -269,7 +269,8 @@ def progress_of(cfg: TrainConfig, progress_fn: ProgressFn) -> Callable[[Any], di
 
 def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
           devices: int | None = None, time_limit_s: float | None = None,
-          progress_fn: ProgressFn | None = rollout.progress_evaluator) -> dict:
+          progress_fn: ProgressFn | None = rollout.progress_evaluator,
+          only: tuple[str, ...] | None = None) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
 
     devices: how many devices share the seeds (default: the most that divide cfg.seeds).
@@ -277,6 +278,7 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     this many seconds from now.
     progress_fn: (cfg, env, nets) -> the DDPG phase's evaluator (state -> per-seed rates
     [S]), logged as phase "eval" every cfg.eval_every iterations; None evaluates nothing.
+    only: run just these phases ("ddpg", "sl"); summary.json keeps the other phases' entries.
     """
     deadline = None if time_limit_s is None else time.time() + time_limit_s
     cfg.validate()
@@ -286,6 +288,8 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     if not cfg_path.exists():
         cfg_path.write_text(json.dumps(cli.to_dict(cfg), indent=2))
     _, _, phases = build(cfg)
+    if only is not None:
+        phases = [p for p in phases if p.name in only]
     if progress_fn is not None and cfg.eval_every:
         progress = progress_of(cfg, progress_fn)
         phases = [dataclasses.replace(p, progress=progress) if p.name == "ddpg" else p
@@ -309,7 +313,10 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
                     return summary
     finally:
         logger.close()
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    path = run_dir / "summary.json"
+    if only is not None and path.exists():  # the phases run before
+        summary["phases"] = {**json.loads(path.read_text())["phases"], **summary["phases"]}
+    path.write_text(json.dumps(summary, indent=2))
     return summary
 
 
