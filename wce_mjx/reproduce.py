@@ -183,7 +183,7 @@ class Provenance:
                 **runs.provenance(), **extra}
         entry["calls"].append(call)
         entry.update(status=status, wall_s=round(sum(c["wall_s"] for c in entry["calls"]), 2),
-                     **{k: call[k] for k in ("card", "date", "commit")})
+                     **{k: call[k] for k in ("card", "date", "commit")}, **extra)
         self.write()
 
     def write(self) -> None:
