@@ -1,5 +1,5 @@
 """The benchmarks' training configs are valid (they are built only on a GPU machine, where a
-bad one would cost a device call), for the paper scale and --quick."""
+bad one would cost a GPU run), for the paper scale and --quick."""
 
 import dataclasses
 

@@ -2,7 +2,6 @@
 
 import csv
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -50,7 +49,8 @@ def metrics_lines(seeds: int, iterations: int, chunk: int, ms: float,
 
 def make_run(path: Path, r: dict[str, np.ndarray], lines: list[dict] | None = None,
              mode: str = "off", **eval_kw) -> Path:
-    """A results folder as evaluate + search_in_training.sh leave it."""
+    """A results folder as wce_mjx.evaluate leaves it, the run's metrics.jsonl and config.json
+    beside it."""
     cfg = EvalConfig(**{"episodes": EPISODES, **eval_kw})
     seeds = next(v for k, v in r.items() if not k.startswith("_")).shape[0]
     meta = {"run": path.name, "episodes": cfg.episodes, "seeds": seeds, "trained": {},
@@ -200,18 +200,17 @@ def test_sweep_choice_uses_final_progress(tmp_path):
                                       "wce_success": 0.3}
 
 
-def test_script_report_stage(tmp_path):
+def test_command_line_report(tmp_path):
+    """`python -m wce_mjx.lab.compare LABEL=DIR ... --reference off --out RES`, as a user runs
+    it: the reference comes first whatever the order given, and every output is written."""
     res = tmp_path / "res"
     make_run(res / "off", rewards())
     make_run(res / "explore", rewards(seed=3), mode="explore")
-    env = {**os.environ, "RES": str(res), "PY": sys.executable, "MODES": "off explore both"}
-    env.pop("OUT", None)
-    p = subprocess.run(["bash", "experiments/search_in_training.sh", "report"], cwd=ROOT,
-                       env=env, capture_output=True, text=True, timeout=120)
+    p = subprocess.run([sys.executable, "-m", "wce_mjx.lab.compare", f"explore={res / 'explore'}",
+                        f"off={res / 'off'}", "--reference", "off", "--out", str(res)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    assert "skip both" in p.stdout
     m = json.loads((res / "modes.json").read_text())
     assert list(m["runs"]) == ["off", "explore"]
     for f in ("modes.md", "curves.csv", "curves.png", "timing.md", "timing.json"):
         assert (res / f).stat().st_size > 0, f
-    assert "report" in json.loads((res / "provenance.json").read_text())["stages"]

@@ -308,7 +308,8 @@ class TrainConfig:
     seed: int = 0  # seeds run are seed, seed + 1, ..., seed + seeds - 1
     seeds: int = 1
     # SL's seeds: seed, ..., seed + sl_seeds - 1, the first of DDPG's (0 = as many as DDPG).
-    # The paper's SL is one baseline agent; reproduce.sh trains DDPG with 5 seeds, SL with 1.
+    # The paper's SL is one baseline agent; `wce_mjx.reproduce` trains DDPG with 5 seeds, SL
+    # with 1.
     sl_seeds: int = 0
     run_name: str = ""  # folder under experiments/runs/ ("" = preset + timestamp)
     chunk: int = 1_000  # iterations per compiled chunk (one lax.scan); logs once per chunk

@@ -170,7 +170,7 @@ def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
 
 
 def commit() -> str:
-    """The repo's commit: $WCE_COMMIT (set by device runs, which carry no .git) or git."""
+    """The repo's commit: $WCE_COMMIT (for a copy of the repository without .git) or git."""
     if os.environ.get("WCE_COMMIT"):
         return os.environ["WCE_COMMIT"]
     try:

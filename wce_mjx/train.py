@@ -229,7 +229,7 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         last = {k: [float(x) for x in v] for k, v in metrics.items()}
         bar.update(cfg.chunk)
         bar.set_postfix({k: f"{np.mean(v):.3g}" for k, v in list(metrics.items())[:4]})
-        if bar.disable:  # output redirected (a log file, a device call): a line per chunk
+        if bar.disable:  # output redirected (a log file, a pipe): a line per chunk
             print(progress_line(phase.name, it, phase.iterations, time.time() - t_start,
                                 it - summary["start_iteration"], metrics, phase.loss_keys),
                   flush=True)

@@ -1,5 +1,8 @@
-"""`python -m wce_mjx.lab.ab`: summaries of the CPU A/Bs (`experiments/cpu_ab.sh`,
-`experiments/cpu_long.sh`) from their runs' metrics.jsonl.
+"""`python -m wce_mjx.lab.ab`: summaries of the CPU A/Bs from their runs' metrics.jsonl. Each
+arm is a small `python -m wce_mjx.train --preset smoke ...` run (its flags in the README of
+its folder under experiments/results/cpu-*), diagnosed by `python -m wce_mjx.lab.diagnose
+--run RUN --out RES/<arm> --episodes 30` (for `windows`, `--out RES`), with the run's
+metrics.jsonl copied beside.
 
     python -m wce_mjx.lab.ab compare RES A B   # RES/summary.{json,md}
     python -m wce_mjx.lab.ab windows RES       # RES/windows.{json,md}
@@ -100,7 +103,8 @@ def windows(metrics: Path, late_after: int, width: int) -> tuple[list[dict[str, 
 def main(argv: list[str] | None = None) -> int:
     parser = cli.ArgumentParser(prog="python -m wce_mjx.lab.ab",
                                 description="Summaries of the CPU A/Bs from their runs' "
-                                            "metrics.jsonl (experiments/cpu_ab.sh, cpu_long.sh).")
+                                            "metrics.jsonl (small wce_mjx.train runs, diagnosed "
+                                            "by wce_mjx.lab.diagnose).")
     sub = parser.add_subparsers(dest="command", required=True)
     cmp = sub.add_parser("compare", help="two arms: late collected-grasp success, Fisher test "
                                          "-> RES/summary.{json,md}")
