@@ -2,8 +2,14 @@
 
 import dataclasses
 import os
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# One persistent compilation cache for the session: tests that build the same program (the
+# tiny run's chunks, a grasp of the same model) compile it once. Keys are exact (HLO, flags,
+# versions), so a hit is the same executable.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="wce-jax-cache-"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import pytest  # noqa: E402
 

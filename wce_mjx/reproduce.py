@@ -23,7 +23,7 @@ compiled (count and seconds; persistent-cache hits apart), the card, the date an
 
 Resuming: the same command run again continues where it stopped. Training resumes from its
 newest checkpoint; an evaluation stage keeps its finished approaches and grasp chunks in
-`<run>/reproduce/`; a finished stage is skipped. This holds on another machine too once the
+`<run>/reproduce/`; a finished stage is skipped, unless an earlier stage had to run again. This holds on another machine too once the
 run folder is copied over (the results folder is rebuilt from it if missing). JAX's persistent
 compilation cache lives in `<run>/jax_cache/`, so a resumed command does not compile again.
 
@@ -299,10 +299,12 @@ class Reproduction:
                 and all((self.plan.out / f).exists() for f in files))
 
     def run(self) -> int:
-        for stage in STAGES:
-            if self.done(stage):
+        rerun = False  # a stage that runs makes every later one run again (its inputs may
+        for stage in STAGES:  # have changed; evaluations then reuse their saved episodes)
+            if not rerun and self.done(stage):
                 self.log(f"{stage}: done before")
                 continue
+            rerun = True
             if stage in ("sl", "table1_sl") and not self.plan.train.train_sl:
                 self.prov.record(stage, "skipped", 0.0, {}, why="train_sl false")
                 continue

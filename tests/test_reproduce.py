@@ -1,0 +1,133 @@
+"""`python -m wce_mjx.reproduce`: the whole pipeline on a CPU, stopped by its time limit and
+continued by the same command; bad input rejected before anything compiles."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from wce_mjx import reproduce, runs
+
+# the conftest's tiny run (smoke preset shortened) as flags, so that the pipeline's programs
+# are the ones other tests compile (a shared persistent compilation cache)
+TINY = ["--preset", "smoke", "--seeds", "1", "--sl_seeds", "1", "--chunk", "16",
+        "--checkpoint_every", "32", "--eval_every", "32", "--eval_episodes", "1",
+        "--ddpg.iterations", "64", "--sl.iterations", "32", "--novel", "none",
+        "--episodes", "1", "--grasp_chunk", "64"]
+FILES = ["table1.md", "table1.json", "table1_per_block.csv", "table1_outcomes.npz",
+         "ablation.md", "ablation.json", "ablation_outcomes.npz", "fig4_ablation_train.png",
+         "fig5_ablation_test.png", "fig1_q_map.png", "fig2_ce_vs_wce.png",
+         "training_curves.png", "figures.json", "metrics.jsonl", "config.json",
+         "summary.json", "provenance.json", "reproduce.json"]
+
+
+@pytest.fixture()
+def folders(tmp_path, monkeypatch):
+    monkeypatch.setattr(runs, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(runs, "RESULTS", tmp_path / "results")
+    return tmp_path / "runs" / "smoke", tmp_path / "results" / "smoke"
+
+
+def _stages(out):
+    return json.loads((out / "provenance.json").read_text())["stages"]
+
+
+def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders, capsys):
+    run_dir, out = folders
+    # 0.06 s: training starts, then stops after its first chunk with a checkpoint
+    assert reproduce.main([*TINY, "--time-limit", "0.001"]) == reproduce.STOPPED
+    st = _stages(out)
+    assert st["ddpg"]["status"] == "stopped" and "table1" not in st
+    assert json.loads((out / "metrics.jsonl").read_text().splitlines()[-1])["iteration"] == 16
+    assert not (out / "table1.json").exists()
+
+    assert reproduce.main(TINY) == 0
+    for f in FILES:
+        assert (out / f).exists(), f
+    st = _stages(out)
+    assert [c["status"] for c in st["ddpg"]["calls"]] == ["stopped", "done"]
+    assert all(st[s]["status"] == "done" for s in reproduce.STAGES)
+    for s in reproduce.STAGES:  # provenance of every stage
+        assert {"card", "commit", "date", "wall_s"} <= set(st[s]), s
+        assert st[s]["calls"][-1]["compiles"]["count"] >= 0
+    phases = json.loads((out / "summary.json").read_text())["phases"]
+    assert phases["ddpg"]["iteration"] == 64 and phases["sl"]["iteration"] == 32
+    assert st["table1"]["approaches"] == ["DDPG", "CE", "DDPG-CE", "DDPG-WCE"]  # before SL
+    assert st["table1_sl"]["approaches"] == list(reproduce.evaluate.APPROACHES)
+    seg = [json.loads(x) for x in (out / "segments.jsonl").read_text().splitlines()]
+    assert [(r["start_iteration"], r["iteration"]) for r in seg if r["phase"] == "ddpg"] == [
+        (0, 16), (16, 64)]
+
+    table = json.loads((out / "table1.json").read_text())
+    assert set(table["splits"]["train"]) == {"SL", "DDPG", "CE", "DDPG-CE", "DDPG-WCE"}
+    assert set(table["splits"]) == {"train", "test"}  # --novel none: the catalog only
+    t1 = runs.load_outcomes(out / "table1_outcomes.npz")
+    ab = runs.load_outcomes(out / "ablation_outcomes.npz")
+    assert t1["DDPG-WCE"].shape == (1, 18) and t1["SL"].shape == (1, 18)
+    for v in ("DDPG-WCE", "CE"):  # the ablation's WCE and CE are Table I's episodes
+        np.testing.assert_array_equal(ab[v], t1[v])
+    assert set(ab) - {"_block_ids"} == set(reproduce.ablate.VARIANTS)
+    assert _stages(out)["ablation"]["reused_from_table1"] == ["CE", "DDPG-WCE"]
+
+    # finished: the same command again does nothing
+    calls = {s: len(v["calls"]) for s, v in _stages(out).items()}
+    assert reproduce.main(TINY) == 0
+    assert {s: len(v["calls"]) for s, v in _stages(out).items()} == calls
+
+    # a results folder lost (or a run folder copied to another machine): Table I is rebuilt
+    # from the run folder's saved actions and grasps, to the same episodes
+    (out / "table1.json").unlink()
+    capsys.readouterr()
+    assert reproduce.main(TINY) == 0
+    log = capsys.readouterr().out
+    assert "ddpg: done before" in log
+    for s in reproduce.STAGES[1:]:  # the stages after one that ran again, run again
+        assert f"{s}: starting" in log, s
+    assert "actions of" not in log and "grasps" not in log
+    np.testing.assert_array_equal(runs.load_outcomes(out / "table1_outcomes.npz")["SL"],
+                                  t1["SL"])
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--time-limit", "0"], "--time-limit"),
+    (["--novel", "nothing.json"], "nothing.json"),
+    (["--preset", "nope"], "preset"),
+    (["--episodes", "0"], "episodes"),
+    (["--search.elites", "99"], "search.elites"),
+    (["--chunk", "333"], "chunk"),
+])
+def test_bad_input_rejected_before_compile(capsys, folders, argv, needle):
+    with pytest.raises(SystemExit) as e:
+        reproduce.main(["--preset", "smoke", *argv])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) <= 2, err
+    assert not folders[0].exists()  # nothing was made
+
+
+def test_settings_must_match_the_run_folder_and_the_results(tmp_path, folders, capsys):
+    run_dir, out = folders
+    run_dir.mkdir(parents=True)
+    cfg = reproduce.make_plan(reproduce.parser().parse_args(TINY)).train
+    (run_dir / "config.json").write_text(json.dumps(
+        reproduce.cli.to_dict(cfg) | {"seed": 3}))
+    with pytest.raises(SystemExit):
+        reproduce.main(TINY)
+    err = capsys.readouterr().err
+    assert "other settings" in err and "seed (saved 3, given 0)" in err
+    shutil.rmtree(run_dir)
+    out.mkdir(parents=True)
+    (out / "reproduce.json").write_text(json.dumps({"settings": {"eval": {"episodes": 7}}}))
+    with pytest.raises(SystemExit):
+        reproduce.main(TINY)
+    assert "eval.episodes (saved 7, given 1)" in capsys.readouterr().err
+
+
+def test_novel_set_must_hold_the_training_objects(tmp_path, folders, capsys):
+    lone = tmp_path / "lone.json"
+    lone.write_text(json.dumps({"blocks": [
+        {"id": 1, "name": "Q1", "split": "train", "cells": [[0, 0, 0]], "grasps": [[0, 0, 0]]}]}))
+    with pytest.raises(SystemExit):
+        reproduce.main(["--preset", "smoke", "--novel", str(lone)])
+    assert "lacks objects of the training set" in capsys.readouterr().err
