@@ -23,9 +23,10 @@ compiled (count and seconds; persistent-cache hits apart), the card, the date an
 
 Resuming: the same command run again continues where it stopped. Training resumes from its
 newest checkpoint; an evaluation stage keeps its finished approaches and grasp chunks in
-`<run>/reproduce/`; a finished stage is skipped, unless an earlier stage had to run again. This holds on another machine too once the
-run folder is copied over (the results folder is rebuilt from it if missing). JAX's persistent
-compilation cache lives in `<run>/jax_cache/`, so a resumed command does not compile again.
+`<run>/reproduce/`; a finished stage is skipped, unless an earlier stage had to run again.
+This holds on another machine too once the run folder is copied over (the results folder is
+rebuilt from it if missing). JAX's persistent compilation cache lives in `<run>/jax_cache/`,
+so a resumed command does not compile again.
 
 `--time-limit MIN` covers the whole command: training stops after the chunk that ends past
 it (with a checkpoint), an evaluation stage after the approach or grasp chunk that ends past
