@@ -10,6 +10,7 @@ Units: metres, seconds, radians, unless a field's comment says otherwise.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import numbers
 
@@ -43,6 +44,9 @@ class CameraConfig:
                f"must be > 0, got {self.depth_range}")
 
 
+IMPLS = ("jax", "warp")  # EnvConfig.impl
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """The grasp world: workspace, episode timing and success criterion."""
@@ -61,6 +65,13 @@ class EnvConfig:
     # MJX only: the solver gets at most this many contacts per world (the deepest ones; the
     # scene has 72 candidates, at most ~44 touch at once); -1 keeps all. Native MuJoCo ignores it.
     max_contact_points: int = -1
+    # which MJX implementation simulates the grasp (docs/warp.md): "jax" (MJX's JAX
+    # implementation) or "warp" (MuJoCo Warp, through MJX; needs the `warp` extra)
+    impl: str = "jax"
+    # impl="warp" only: contacts per world. A call of W worlds gets naconmax = W x this contacts
+    # (one pool that all its worlds share) and njmax = 4 x this constraint rows per world (a
+    # pyramidal condim-3 contact is 4 rows). Grasps touch at most ~40 (docs/warp.md).
+    warp_contacts: int = 64
     # the object set (wce_mjx.blocks; README "Bring your own objects"): a set file, relative to
     # the working directory or the repo root; "" = the paper's 18 blocks (assets/blocks.json)
     objects: str = ""
@@ -87,6 +98,14 @@ class EnvConfig:
         _check(self.max_contact_points == -1 or self.max_contact_points >= 1,
                f"{prefix}.max_contact_points",
                f"must be -1 (all) or >= 1, got {self.max_contact_points}")
+        _check(self.impl in IMPLS, f"{prefix}.impl", f"must be one of {IMPLS}, got {self.impl!r}")
+        _check(self.warp_contacts >= 1, f"{prefix}.warp_contacts",
+               f"must be >= 1, got {self.warp_contacts}")
+        if self.impl == "warp":
+            _check(self.max_contact_points == -1, f"{prefix}.max_contact_points",
+                   "MuJoCo Warp ignores it: keep -1 with impl=warp")
+            _check(importlib.util.find_spec("warp") is not None, f"{prefix}.impl",
+                   "'warp' needs MuJoCo Warp: pip install 'wce_mjx[warp]' (warp-lang==1.18.0)")
         self.camera.validate(f"{prefix}.camera")
         _check(isinstance(self.objects, str), f"{prefix}.objects",
                f"must be a file name (\"\" = the catalog), got {self.objects!r}")

@@ -306,8 +306,9 @@ def _is_python_int(x: Any) -> bool:
 # compiled models and is a jax array in mjx.Model). Checked at construction.
 # geom_sameframe is static in mjx.Model but unused by its JAX implementation (mujoco-mjx 3.17);
 # the mesh_* arrays are static too: MJX's collision reads the meshes only through
-# `mesh_convex`, which is gathered per object instead (`_convex_tables`).
-_UNUSED_STATIC = ("geom_sameframe",)
+# `mesh_convex`, which is gathered per object instead (`_convex_tables`). dof_length is static
+# in MuJoCo Warp's model (impl="warp") and read only by its sleeping islands, which are off.
+_UNUSED_STATIC = ("geom_sameframe", "dof_length")
 
 
 def _pad_edge(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -356,10 +357,20 @@ class GraspEnv:
         self.gripper_geoms = (self.palm_geom, *self.finger_geoms)
         models = [_mj_model_cached(i, config) for i in objs.ids]
         self._mj_models = models
-        self.mx = mjx.put_model(models[0], impl="jax")
+        self._warp = None  # impl="warp": the MuJoCo Warp model and its Data (wce_mjx.mjwarp)
+        if config.impl == "warp":
+            from wce_mjx import mjwarp
+            self._warp = mjwarp.WarpWorld(models, config, make_xml(objs.ids[0], config),
+                                          [b.parts for b in objs.blocks])
+            self.mx = self._warp.mx
+        else:
+            self.mx = mjx.put_model(models[0], impl="jax")
         self.block_fields = self._differing_fields(models)
         self._tables = {name: jnp.asarray(np.stack([getattr(m, name) for m in models]))
                         for name in self.block_fields}
+        if self._warp is not None:
+            self._tables = self._warp.tables(self.block_fields)
+            self._pooled = {}
         self._convex = _convex_tables(models) if p else ()
         # block id -> table row (ids clipped into [min, max]; an id in a gap -> row 0)
         lo, hi = min(objs.ids), max(objs.ids)
@@ -378,7 +389,7 @@ class GraspEnv:
             np.array([[render.pad_planes(q, f) for q in row] for row in planes],
                      np.float32).reshape(len(objs.blocks), p, f, 4))
         self._part_valid = jnp.asarray(t.part_valid)
-        self._d0 = mjx.make_data(self.mx, impl="jax")
+        self._d0 = mjx.make_data(self.mx, impl="jax") if self._warp is None else None
 
     # ------------------------------------------------------------------ model per block
     def _differing_fields(self, models: list[mujoco.MjModel]) -> tuple[str, ...]:
@@ -410,7 +421,7 @@ class GraspEnv:
         """The MJX model of table row `block_index` (0..N-1, traced ok): per-object fields and
         convex meshes gathered."""
         fields: dict[str, Any] = {k: v[block_index] for k, v in self._tables.items()}
-        if self._convex:
+        if self._convex and self._warp is None:
             fields["_impl.mesh_convex"] = tuple(
                 jax.tree_util.tree_map(lambda x: x[block_index], c) for c in self._convex)
         return self.mx.tree_replace(fields)
@@ -490,7 +501,7 @@ class GraspEnv:
             jnp.stack([p[0], p[1], self._com_height[i]]), _quat_yaw(p[2]),
             jnp.stack([g[0], g[1], jnp.float32(Z_HIGH), g[2]]), jnp.zeros((2,), jnp.float32)])
 
-    def _prepare(self, state: State, action: jax.Array):
+    def _prepare(self, state: State, action: jax.Array, d0: Any = None):
         action = jnp.asarray(action, jnp.float32)
         if action.shape != (3,):
             raise ValueError(f"action: expected shape (3,) per world (vmap for a batch), "
@@ -502,13 +513,15 @@ class GraspEnv:
         g = action_to_pose(a, self.config)
         i = self.row(state.block_id)
         m = self.model_for(i)
-        d = self._d0.replace(qpos=self.initial_qpos(state, g))
+        d = (self._d0 if d0 is None else d0).replace(qpos=self.initial_qpos(state, g))
         return m, d, self.controls(g), bad_action, i
 
-    def _outcome(self, d, bad_action, i, gz):
+    def _outcome(self, d, bad_action, i, gz, overflow=None):
         com_h = self._com_height[i]
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         nan = ~finite | bad_action
+        if overflow is not None:  # impl="warp": contacts or constraint rows were dropped
+            nan = nan | overflow
         lift = jnp.where(nan, 0.0, d.qpos[2] - com_h)
         tilt = jnp.where(nan, 0.0, tilt_deg(d.qpos[3:7]))
         success = (lift >= self.config.success_rise) & ~nan
@@ -516,7 +529,31 @@ class GraspEnv:
                     block_pos=jnp.where(nan, 0.0, d.qpos[0:3]),
                     finger_gap=jnp.where(nan, 0.0, 2 * OPEN_HALF - d.qpos[11] - d.qpos[12]),
                     tip_z=jnp.where(nan, 0.0, gz[self._grip_step] - TIP_BELOW_BASE))
+        if overflow is not None:
+            info["overflow"] = overflow
         return success.astype(jnp.float32), info
+
+    def _on_warp(self, name: str, fn, *args):
+        """fn(*args, d0) per world on MuJoCo Warp, d0's contact pool sized to the call's
+        worlds (`mjwarp.pooled`; one per name)."""
+        if name not in self._pooled:
+            from wce_mjx import mjwarp
+            self._pooled[name] = mjwarp.pooled(fn, self._warp.data)
+        return self._pooled[name](*args)
+
+    def _scan_warp(self, m, d, ctrl, record):
+        """(final d, record(d) of every step, bool[] whether any step overflowed)."""
+        def body(d, c):
+            d = mjx.step(m, d.replace(ctrl=c))
+            return d, (record(d), self._warp.overflow(d))
+
+        d, (rec, over) = jax.lax.scan(body, d, ctrl)
+        return d, rec, jnp.any(over)
+
+    def _grasp_warp(self, state, action, d0):
+        m, d, ctrl, bad_action, i = self._prepare(state, action, d0)
+        d, gz, over = self._scan_warp(m, d, ctrl, lambda d: d.qpos[9])
+        return self._outcome(d, bad_action, i, gz, over)
 
     def grasp(self, state: State, action: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
         """Simulate one grasp (see the module docstring). action f32[3] in [-1, 1]^3.
@@ -526,8 +563,12 @@ class GraspEnv:
         (deg, block z axis vs world z), nan bool[], success bool[], block_pos f32[3] (m, final
         COM), finger_gap f32[] (m, final inner gap), tip_z f32[] (m, fingertip height above
         the table at the end of the close phase: ~GRASP_TIP_Z = 0.01 unless a finger landed on
-        the block).
+        the block). Under impl="warp" info also has overflow bool[] (the world needed more
+        contacts or constraint rows than EnvConfig.warp_contacts gives; it then scores 0 with
+        nan True).
         """
+        if self._warp is not None:
+            return self._on_warp("grasp", self._grasp_warp, state, action)
         m, d, ctrl, bad_action, i = self._prepare(state, action)
 
         def body(d, c):
@@ -548,21 +589,35 @@ class GraspEnv:
         """
         if not _is_python_int(every) or every < 1:
             raise ValueError(f"every: must be a Python int >= 1, got {every!r}")
-        m, d, ctrl, bad_action, i = self._prepare(state, action)
-        geoms = jnp.array((*self.cube_geoms, *self.gripper_geoms))
+        if self._warp is not None:
+            return self._on_warp(f"frames{every}", functools.partial(self._frames, every=every),
+                                 state, action)
+        return self._frames(state, action, None, every=every)
+
+    def _frames(self, state: State, action: jax.Array, warp_d0: Any, every: int):
+        m, d, ctrl, bad_action, i = self._prepare(state, action, warp_d0)
+        gripper = self.gripper_geoms if warp_d0 is None else self._warp.gripper_geoms
+        geoms = jnp.array((*self.cube_geoms, *gripper))
         d0 = mjx.kinematics(m, d)
+        over = None
+
+        def record(d):
+            return d.geom_xpos[geoms], d.geom_xmat[geoms], d.qpos[9]
 
         def body(d, c):
             d = mjx.step(m, d.replace(ctrl=c))
-            return d, (d.geom_xpos[geoms], d.geom_xmat[geoms], d.qpos[9])
+            return d, record(d)
 
-        d, (xpos, xmat, gz) = jax.lax.scan(body, d, ctrl)
+        if warp_d0 is None:
+            d, (xpos, xmat, gz) = jax.lax.scan(body, d, ctrl)
+        else:
+            d, (xpos, xmat, gz), over = self._scan_warp(m, d, ctrl, record)
         xpos = jnp.concatenate([d0.geom_xpos[geoms][None], xpos[every - 1::every]])
         xmat = jnp.concatenate([d0.geom_xmat[geoms][None], xmat[every - 1::every]])
         steps = np.concatenate([[0], np.arange(every, self.n_steps + 1, every)])
-        reward, info = self._outcome(d, bad_action, i, gz)
+        reward, info = self._outcome(d, bad_action, i, gz, over)
         half = jnp.concatenate([self._cube_half[i],
-                                m.geom_size[jnp.array(self.gripper_geoms)]])
+                                m.geom_size[jnp.array(gripper)]])
         valid = jnp.concatenate([self._cube_valid[i], jnp.ones((3,), bool)])
         k = len(self.cube_geoms)
         return dict(t=jnp.asarray(steps * self.config.dt, jnp.float32), box_pos=xpos,
