@@ -6,6 +6,7 @@
     python -m wce_mjx.lab.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
     python -m wce_mjx.lab.bench profile         # where a training chunk's device time goes
     python -m wce_mjx.lab.bench step            # where an MJX grasp episode's time goes
+    python -m wce_mjx.lab.bench agree           # impl warp / jax vs native MuJoCo outcomes
     python -m wce_mjx.lab.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
 Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
@@ -25,8 +26,9 @@ from wce_mjx import cli
 from wce_mjx.lab.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
-# by name only: multi-GPU scaling; training time breakdown; a profiler trace of the chunks
-EXTRA = ("scaling", "overhead", "profile", "step")
+# by name only: multi-GPU scaling; training time breakdown; a profiler trace of the chunks;
+# an MJX step's stages; outcome agreement of both MJX implementations with native MuJoCo
+EXTRA = ("scaling", "overhead", "profile", "step", "agree")
 
 
 def main(argv: list[str] | None = None) -> int:
