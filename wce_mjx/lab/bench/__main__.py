@@ -7,6 +7,7 @@
     python -m wce_mjx.lab.bench profile         # where a training chunk's device time goes
     python -m wce_mjx.lab.bench step            # where an MJX grasp episode's time goes
     python -m wce_mjx.lab.bench agree           # impl warp / jax vs native MuJoCo outcomes
+    python -m wce_mjx.lab.bench world step --impls jax,warp   # both MJX implementations
     python -m wce_mjx.lab.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
 Results go to experiments/results/bench/<name>.json (or --out), each with card, date and
@@ -17,12 +18,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import sys
 import time
 import traceback
 from pathlib import Path
 
 from wce_mjx import cli
+from wce_mjx.config import ConfigError, EnvConfig
 from wce_mjx.lab.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
@@ -42,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None,
                         help="folder for the JSON results (default experiments/results/bench; "
                              "with --quick, experiments/results/bench-quick)")
+    parser.add_argument("--impls", default="jax",
+                        help="MJX implementations (EnvConfig.impl) for the benchmarks that take "
+                             "them (world, step, agree), comma-separated: jax, warp")
     parser.add_argument("--markdown", action="store_true",
                         help="only rebuild BENCHMARKS.md from the saved JSON")
     args = parser.parse_args(argv)
@@ -51,12 +57,20 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = Path(args.out) if args.out else (
         report.DEFAULT_OUT.parent / "bench-quick" if args.quick else report.DEFAULT_OUT)
+    impls = tuple(x for x in args.impls.split(",") if x)
+    try:
+        for k in impls:
+            EnvConfig(impl=k).validate()  # a missing extra: one line, before any benchmark
+    except ConfigError as e:
+        parser.error(str(e))
     failed = []
     for name in args.names or NAMES:
         t0 = time.time()
         print(f"== bench {name} ({'quick' if args.quick else 'full'}) -> {out}", flush=True)
         try:
-            importlib.import_module(f"wce_mjx.lab.bench.{name}").run(args.quick, out)
+            run = importlib.import_module(f"wce_mjx.lab.bench.{name}").run
+            kw = {"impls": impls} if "impls" in inspect.signature(run).parameters else {}
+            run(args.quick, out, **kw)
         except Exception:  # one failing benchmark must not lose the others' results
             traceback.print_exc()
             failed.append(name)

@@ -165,9 +165,10 @@ def measure(grasps: int, impls: tuple[str, ...] = ("warp", "jax"), batch: int = 
     return rows
 
 
-def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
-    """`python -m wce_mjx.lab.bench agree`: GRASPS per class (quick: 8), both implementations."""
-    return measure(8 if quick else GRASPS, batch=8 if quick else 1024, out=out,
+def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("warp", "jax")
+        ) -> list[dict[str, Any]]:
+    """`python -m wce_mjx.lab.bench agree [--impls warp,jax]`: GRASPS per class (quick: 8)."""
+    return measure(8 if quick else GRASPS, impls, batch=8 if quick else 1024, out=out,
                    placements=1 if quick else PLACEMENTS)
 
 

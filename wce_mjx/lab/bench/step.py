@@ -14,7 +14,10 @@ its forward stages itself but not collision and make_constraint inside fwd_posit
 wraps those two in scopes of their own while it traces (a scope only names ops; the compiled
 physics is the same).
 
-Rows, per batch (I3 grasps as bench world's; the last batch again with the mixed blocks):
+Under impl="warp" (`--impls jax,warp`) a step is one MuJoCo Warp call: its kernels are
+MuJoCo Warp's own, outside the scopes, so its rows have the top kernels and no stage shares.
+
+Rows, per impl and batch (I3 grasps as bench world's; the last batch again with the mixed blocks):
 wall_ms (median of 3 calls), busy_ms, kernels, stage_ms and stage_share (of the attributed
 kernel time), top kernels. `python -m wce_mjx.lab.bench step [--quick]` -> step.json.
 """
@@ -32,6 +35,7 @@ from typing import Any
 import jax
 
 from wce_mjx import env as E
+from wce_mjx.config import EnvConfig
 from wce_mjx.lab.bench import profile, world
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
@@ -73,7 +77,8 @@ def profile_batch(env: E.GraspEnv, n: int, mixed: bool = False) -> dict[str, Any
                                     skip_loops=True)
     staged = {k: v for k, v in s["by_scope"].items() if k in STAGES}
     total = sum(staged.values())
-    return {"batch": n, "blocks": "mixed" if mixed else f"{world.BLOCK} I3",
+    return {"impl": env.config.impl, "batch": n,
+            "blocks": "mixed" if mixed else f"{world.BLOCK} I3",
             "nstep": env.n_steps, "wall_ms": 1e3 * statistics.median(times),
             "episodes_per_s": n / statistics.median(times), "busy_ms": s["busy_ms_per_iter"],
             "busy_share": s["busy_share"], "kernels": s["kernels_per_iter"],
@@ -82,16 +87,19 @@ def profile_batch(env: E.GraspEnv, n: int, mixed: bool = False) -> dict[str, Any
             "kernel_source": s["kernel_source"], "top": s["top"][:15]}
 
 
-def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
-    env = E.GraspEnv()
+def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",)
+        ) -> list[dict[str, Any]]:
+    envs = {k: E.GraspEnv(EnvConfig(impl=k)) for k in impls}  # a missing extra: before timing
     rows: list[dict[str, Any]] = []
     sizes = (32,) if quick else (1024, 16384)
-    for n, mixed in [*((n, False) for n in sizes), (sizes[-1], True)]:
+    for (impl, env), (n, mixed) in ((e, c) for e in envs.items()
+                                    for c in [*((n, False) for n in sizes), (sizes[-1], True)]):
         row = profile_batch(env, n, mixed)
         rows.append(row)
         share = ", ".join(f"{k} {100 * v:.0f}%" for k, v in
                           sorted(row["stage_share"].items(), key=lambda kv: -kv[1]))
-        print(f"step profile, batch {n} ({row['blocks']}): {row['wall_ms']:.1f} ms per call, "
+        print(f"step profile ({impl}), batch {n} ({row['blocks']}): "
+              f"{row['wall_ms']:.1f} ms per call, "
               f"{row['episodes_per_s']:,.0f} episodes/s; {share}", flush=True)
         record("step", rows, out)  # keep what is measured if the machine goes away
     return rows

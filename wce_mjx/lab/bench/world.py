@@ -10,6 +10,10 @@ moved with the block), so every episode closes on and lifts the block. One more 
 
 Timing: compile (lower + compile) is reported separately; throughput is the median of REPS
 steady-state calls after a warm-up, each ended by block_until_ready.
+`impls` picks the MJX implementations (EnvConfig.impl; `--impls jax,warp` on the bench
+command line): their rows are impl "mjx" (JAX) and "mjx-warp" (MuJoCo Warp), each against
+the same native row.
+
 Rows: impl, batch, episodes_per_s, steps_per_s, compile_s, block, plus success (fraction of
 episodes scored 1), nstep, threads (native) and speedup (MJX over the native row).
 """
@@ -29,10 +33,12 @@ from mujoco import rollout
 
 from wce_mjx import blocks
 from wce_mjx import env as E
+from wce_mjx.config import EnvConfig
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 BLOCK = 3  # I3
 REPS = 3
+LABEL = {"jax": "mjx", "warp": "mjx-warp"}  # row impl per EnvConfig.impl
 
 
 def _i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
@@ -76,7 +82,8 @@ def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None) -> di
         compile_s = time.perf_counter() - t
     reward, _ = jax.block_until_ready(compiled(states, actions))  # warm-up
     dt = _time(lambda: jax.block_until_ready(compiled(states, actions)))
-    row = dict(impl="mjx", batch=n, episodes_per_s=n / dt, steps_per_s=n * env.n_steps / dt,
+    row = dict(impl=LABEL[env.config.impl], batch=n, episodes_per_s=n / dt,
+               steps_per_s=n * env.n_steps / dt,
                compile_s=compile_s, block="mixed" if mixed else f"{BLOCK} I3",
                success=float(np.mean(np.asarray(reward))), nstep=env.n_steps)
     return row, compiled
@@ -115,25 +122,28 @@ def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
                 success=success, nstep=env.n_steps, threads=threads, first_call_s=first)
 
 
-def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict]:
+def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",)
+        ) -> list[dict]:
     """Measure and record `world.json`. quick: small batches (CPU smoke test, ~1 minute)."""
-    env = E.GraspEnv()
+    envs = {k: E.GraspEnv(EnvConfig(impl=k)) for k in impls}  # a missing extra: before timing
     sizes = (16, 64) if quick else (1024, 4096, 16384)
     native_n = 64 if quick else 4096
-    rows = [bench_native(env, native_n)]
+    rows = [bench_native(envs[impls[0]], native_n)]
     native = rows[0]["episodes_per_s"]
     print(f"native rollout x{rows[0]['threads']} threads: {native:,.0f} episodes/s", flush=True)
-    compiled = None
-    for n in sizes:
-        r, compiled = bench_mjx(env, n)
+    for env in envs.values():
+        compiled = None
+        for n in sizes:
+            r, compiled = bench_mjx(env, n)
+            r["speedup"] = r["episodes_per_s"] / native
+            rows.append(r)
+            print(f"{r['impl']} batch {n}: {r['episodes_per_s']:,.0f} episodes/s "
+                  f"(compile {r['compile_s']:.1f} s, x{r['speedup']:.2f} native)", flush=True)
+            record("world", rows, out)  # keep what is measured if the machine goes away
+        r, _ = bench_mjx(env, sizes[-1], mixed=True, compiled=compiled)
         r["speedup"] = r["episodes_per_s"] / native
         rows.append(r)
-        print(f"mjx batch {n}: {r['episodes_per_s']:,.0f} episodes/s "
-              f"(compile {r['compile_s']:.1f} s, x{r['speedup']:.2f} native)", flush=True)
-        record("world", rows, out)  # keep what is measured if the machine goes away
-    r, _ = bench_mjx(env, sizes[-1], mixed=True, compiled=compiled)
-    r["speedup"] = r["episodes_per_s"] / native
-    rows.append(r)
-    print(f"mjx mixed batch {sizes[-1]}: {r['episodes_per_s']:,.0f} episodes/s", flush=True)
-    record("world", rows, out)
+        print(f"{r['impl']} mixed batch {sizes[-1]}: {r['episodes_per_s']:,.0f} episodes/s",
+              flush=True)
+        record("world", rows, out)
     return rows
