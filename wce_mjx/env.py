@@ -516,12 +516,12 @@ class GraspEnv:
         d = (self._d0 if d0 is None else d0).replace(qpos=self.initial_qpos(state, g))
         return m, d, self.controls(g), bad_action, i
 
-    def _outcome(self, d, bad_action, i, gz, overflow=None):
+    def _outcome(self, d, bad_action, i, gz, warp=None):
         com_h = self._com_height[i]
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         nan = ~finite | bad_action
-        if overflow is not None:  # impl="warp": contacts or constraint rows were dropped
-            nan = nan | overflow
+        if warp is not None:  # impl="warp": contacts or constraint rows were dropped
+            nan = nan | warp["overflow"]
         lift = jnp.where(nan, 0.0, d.qpos[2] - com_h)
         tilt = jnp.where(nan, 0.0, tilt_deg(d.qpos[3:7]))
         success = (lift >= self.config.success_rise) & ~nan
@@ -529,8 +529,8 @@ class GraspEnv:
                     block_pos=jnp.where(nan, 0.0, d.qpos[0:3]),
                     finger_gap=jnp.where(nan, 0.0, 2 * OPEN_HALF - d.qpos[11] - d.qpos[12]),
                     tip_z=jnp.where(nan, 0.0, gz[self._grip_step] - TIP_BELOW_BASE))
-        if overflow is not None:
-            info["overflow"] = overflow
+        if warp is not None:
+            info.update(warp)
         return success.astype(jnp.float32), info
 
     def _on_warp(self, name: str, fn, *args):
@@ -542,13 +542,15 @@ class GraspEnv:
         return self._pooled[name](*args)
 
     def _scan_warp(self, m, d, ctrl, record):
-        """(final d, record(d) of every step, bool[] whether any step overflowed)."""
+        """(final d, record(d) of every step, the budget's use: overflow bool[] (any step
+        overflowed), nefc int32[] (this world's most constraint rows in a step), nacon
+        int32[] (the call's most contacts in a step, all its worlds together))."""
         def body(d, c):
             d = mjx.step(m, d.replace(ctrl=c))
-            return d, (record(d), self._warp.overflow(d))
+            return d, (record(d), self._warp.overflow(d), d._impl.nefc, d._impl.nacon[0])
 
-        d, (rec, over) = jax.lax.scan(body, d, ctrl)
-        return d, rec, jnp.any(over)
+        d, (rec, over, nefc, nacon) = jax.lax.scan(body, d, ctrl)
+        return d, rec, dict(overflow=jnp.any(over), nefc=jnp.max(nefc), nacon=jnp.max(nacon))
 
     def _grasp_warp(self, state, action, d0):
         m, d, ctrl, bad_action, i = self._prepare(state, action, d0)
@@ -564,8 +566,9 @@ class GraspEnv:
         COM), finger_gap f32[] (m, final inner gap), tip_z f32[] (m, fingertip height above
         the table at the end of the close phase: ~GRASP_TIP_Z = 0.01 unless a finger landed on
         the block). Under impl="warp" info also has overflow bool[] (the world needed more
-        contacts or constraint rows than EnvConfig.warp_contacts gives; it then scores 0 with
-        nan True).
+        constraint rows, or its call more contacts, than EnvConfig.warp_contacts gives; it
+        then scores 0 with nan True), nefc int32[] (the world's most constraint rows in one
+        step) and nacon int32[] (the call's most contacts in one step, all worlds together).
         """
         if self._warp is not None:
             return self._on_warp("grasp", self._grasp_warp, state, action)

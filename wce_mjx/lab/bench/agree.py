@@ -13,7 +13,9 @@ predefined grasp of every object at PLACEMENTS random placements (each should li
 Rows: class (or "predefined"), objects, grasps, success_<impl> (fraction of grasps that
 lifted), agree_<a>_<b> (fraction of grasps with the same outcome), lift_mae_<a>_<b> (m, mean
 absolute difference of the final lift), overflow (MuJoCo Warp worlds whose contact budget
-overflowed; they score 0), wall_s per implementation.
+overflowed; they score 0), max_rows_per_world (the most constraint rows one world needed in
+one step: 4 per contact) and max_pool_per_world (the most contacts of a call in one step,
+over its worlds), wall_s per implementation.
 
     python -m wce_mjx.lab.bench agree            # 1,000 grasps per class (meant for a GPU)
     python -m wce_mjx.lab.bench.agree --grasps 200 --out experiments/results/agree-cpu
@@ -89,7 +91,8 @@ def simulate(env: E.GraspEnv, states: E.State, actions: jax.Array, batch: int,
     """reward, lift (and overflow under impl="warp") of every grasp, through one compiled
     jit(vmap(env.grasp)) of `batch` worlds (the last chunk padded with its first grasp)."""
     n = int(actions.shape[0])
-    out: dict[str, list[np.ndarray]] = {"reward": [], "lift": [], "overflow": []}
+    out: dict[str, list[np.ndarray]] = {"reward": [], "lift": [], "overflow": [], "nefc": [],
+                                        "pool": []}
     for lo in range(0, n, batch):
         idx = np.arange(lo, lo + batch)
         idx = np.where(idx < n, idx, lo)
@@ -102,6 +105,8 @@ def simulate(env: E.GraspEnv, states: E.State, actions: jax.Array, batch: int,
         out["reward"].append(np.asarray(reward)[:keep])
         out["lift"].append(np.asarray(info["lift"])[:keep])
         out["overflow"].append(np.asarray(info.get("overflow", np.zeros(batch, bool)))[:keep])
+        out["nefc"].append(np.asarray(info.get("nefc", np.zeros(batch, int)))[:keep])
+        out["pool"].append(np.asarray(info.get("nacon", np.zeros(batch, int)))[:keep] / batch)
     return {k: np.concatenate(v) for k, v in out.items()}, compiled
 
 
@@ -127,6 +132,8 @@ def compare(name: str, objects: tuple[int, ...], res: dict[str, dict[str, np.nda
             row[f"lift_mae_{a}_{b}"] = float(np.mean(np.abs(res[a]["lift"] - res[b]["lift"])))
     if "warp" in res:
         row["overflow"] = int(np.sum(res["warp"]["overflow"]))
+        row["max_rows_per_world"] = int(np.max(res["warp"]["nefc"]))
+        row["max_pool_per_world"] = float(np.max(res["warp"]["pool"]))
     row["wall_s"] = {k: round(v, 1) for k, v in wall.items()}
     return row
 
