@@ -58,6 +58,39 @@ def test_missing_warp_is_one_line_error_naming_the_extra_before_any_compile():
     assert p.returncode == 2 and mjwarp.MISSING in p.stderr, p.stderr
 
 
+def test_pooled_data_serves_every_world_of_the_call():
+    """mjwarp.pooled hands core the Data for all worlds of a call (MuJoCo Warp's contact
+    pool is one for them all): 1 unmapped, the batch under vmap, the product under nested
+    vmaps and under vmap(scan(vmap)); outputs keep the caller's layout. No Warp needed."""
+    from wce_mjx import mjwarp
+
+    sizes = []  # every pool built (a nested vmap traces its inner levels' too)
+
+    def make_data(n):
+        sizes.append(n)
+        return jnp.zeros((n,), jnp.int32)
+
+    def core(x, y, d0):  # per world: the pool size it was given, and its own input back
+        return {"pool": d0.shape[0] + 0 * x, "x": x + y}
+
+    f = mjwarp.pooled(core, make_data)
+    x = jnp.arange(12, dtype=jnp.int32).reshape(2, 3, 2)
+    assert int(jax.jit(f)(x[0, 0, 0], 1)["pool"]) == 1
+    out = jax.jit(jax.vmap(f, in_axes=(0, None)))(x[0, :, 0], 10)
+    assert out["pool"].tolist() == [3] * 3 and out["x"].tolist() == [10, 12, 14]
+    out = jax.jit(jax.vmap(jax.vmap(jax.vmap(f, (0, None)), (0, None)), (0, None)))(x, 0)
+    assert (np.asarray(out["pool"]) == 12).all()
+    np.testing.assert_array_equal(out["x"], x)
+
+    def chunk(xs):  # per seed: a scan over iterations of a vmapped batch
+        return jax.lax.scan(lambda c, row: (c, jax.vmap(f, (0, None))(row, 0)), 0, xs)[1]
+
+    out = jax.jit(jax.vmap(chunk))(x)
+    assert (np.asarray(out["pool"]) == 4).all()  # 2 seeds x 2 worlds per iteration
+    np.testing.assert_array_equal(out["x"], x)
+    assert max(sizes) == 12  # no pool larger than the call's worlds
+
+
 def test_shape_classes_cover_the_set_once():
     env_objects = blocks.load(agree.OBJECTS)
     ids = [i for c in agree.CLASSES.values() for i in c]

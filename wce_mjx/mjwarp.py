@@ -105,7 +105,8 @@ def pooled(core: Callable[..., Any], make_data: Callable[[int], Any]) -> Callabl
     """A per-world function f(*args) from core(*args, d0), where d0 = make_data(W) is a
     MuJoCo Warp Data whose contact pool serves W worlds: W is 1 for an unmapped call and the
     product of the mapped axis sizes under (nested) `jax.vmap`, read by a custom vmap rule
-    that folds the mapped axes into one before the call."""
+    that folds the mapped axes into one before the call. (Each level of a nested vmap is
+    traced, so the Data of its inner levels' worlds are built too, and cached, not run.)"""
 
     @functools.cache
     def batched(n: int) -> Callable[..., Any]:
