@@ -46,6 +46,8 @@ repeating vertices, faces and edges, which changes no support or separating-axis
 are gathered by block id inside `grasp` (`Model.tree_replace`), so `jax.jit(jax.vmap(
 env.grasp))` runs a batch that mixes objects with one compile, and equals native MuJoCo on
 each object's own MjModel (the same physics: outcomes agree, tests/test_objects.py).
+EnvConfig.impl = "warp" runs the same episodes on MuJoCo Warp instead of MJX's JAX
+implementation (wce_mjx/mjwarp.py, docs/warp.md; tests/test_warp.py).
 
 Traced-value behaviour (cannot raise): a block id is clipped into the set's id range (1..18
 for the catalog) and an id in a gap of the range simulates the set's first object; an
@@ -366,11 +368,12 @@ class GraspEnv:
         else:
             self.mx = mjx.put_model(models[0], impl="jax")
         self.block_fields = self._differing_fields(models)
-        self._tables = {name: jnp.asarray(np.stack([getattr(m, name) for m in models]))
-                        for name in self.block_fields}
-        if self._warp is not None:
+        if self._warp is not None:  # the same fields as MuJoCo Warp holds them
             self._tables = self._warp.tables(self.block_fields)
-            self._pooled = {}
+            self._pooled: dict[str, Any] = {}
+        else:
+            self._tables = {name: jnp.asarray(np.stack([getattr(m, name) for m in models]))
+                            for name in self.block_fields}
         self._convex = _convex_tables(models) if p else ()
         # block id -> table row (ids clipped into [min, max]; an id in a gap -> row 0)
         lo, hi = min(objs.ids), max(objs.ids)
@@ -554,8 +557,8 @@ class GraspEnv:
 
     def _grasp_warp(self, state, action, d0):
         m, d, ctrl, bad_action, i = self._prepare(state, action, d0)
-        d, gz, over = self._scan_warp(m, d, ctrl, lambda d: d.qpos[9])
-        return self._outcome(d, bad_action, i, gz, over)
+        d, gz, budget = self._scan_warp(m, d, ctrl, lambda d: d.qpos[9])
+        return self._outcome(d, bad_action, i, gz, budget)
 
     def grasp(self, state: State, action: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
         """Simulate one grasp (see the module docstring). action f32[3] in [-1, 1]^3.
@@ -602,7 +605,7 @@ class GraspEnv:
         gripper = self.gripper_geoms if warp_d0 is None else self._warp.gripper_geoms
         geoms = jnp.array((*self.cube_geoms, *gripper))
         d0 = mjx.kinematics(m, d)
-        over = None
+        budget = None
 
         def record(d):
             return d.geom_xpos[geoms], d.geom_xmat[geoms], d.qpos[9]
@@ -614,11 +617,11 @@ class GraspEnv:
         if warp_d0 is None:
             d, (xpos, xmat, gz) = jax.lax.scan(body, d, ctrl)
         else:
-            d, (xpos, xmat, gz), over = self._scan_warp(m, d, ctrl, record)
+            d, (xpos, xmat, gz), budget = self._scan_warp(m, d, ctrl, record)
         xpos = jnp.concatenate([d0.geom_xpos[geoms][None], xpos[every - 1::every]])
         xmat = jnp.concatenate([d0.geom_xmat[geoms][None], xmat[every - 1::every]])
         steps = np.concatenate([[0], np.arange(every, self.n_steps + 1, every)])
-        reward, info = self._outcome(d, bad_action, i, gz, over)
+        reward, info = self._outcome(d, bad_action, i, gz, budget)
         half = jnp.concatenate([self._cube_half[i],
                                 m.geom_size[jnp.array(gripper)]])
         valid = jnp.concatenate([self._cube_valid[i], jnp.ones((3,), bool)])
