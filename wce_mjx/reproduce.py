@@ -123,7 +123,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
     given = cli.overrides(args, TrainConfig, skip=("preset",))
     if args.blocks is not None:
         given["env.objects"] = args.blocks
-    extra = EXPERIMENT.get(args.preset, EXPERIMENT["smoke"])
+    extra = EXPERIMENT.get(args.preset, {"train": {}, "episodes": EvalConfig().episodes})
     cfg = cli.apply(train.PRESETS[args.preset](), {**extra["train"], **given})
     if not cfg.run_name:
         cfg = dataclasses.replace(cfg, run_name=args.preset)
@@ -251,6 +251,7 @@ class Evaluation:
             n = len(flat)
             rewards = state.arrays.get(f"rewards/{name}", np.full(n, -1, np.int8))
             chunks = -(-n // self.chunk)
+            t_grasp, ran = time.time(), 0
             for c in range(chunks):
                 lo, hi = c * self.chunk, min((c + 1) * self.chunk, n)
                 if (rewards[lo:hi] >= 0).all():
@@ -264,7 +265,10 @@ class Evaluation:
                 rewards[lo:hi] = np.asarray(r)[: hi - lo] > 0.5
                 state.arrays[f"rewards/{name}"] = rewards
                 state.save()
-                log(f"grasps of {name}: {hi}/{n} after {time.time() - t0:.1f} s")
+                ran += 1
+                eta = (time.time() - t_grasp) / ran * (chunks - c - 1)
+                log(f"grasps of {name}: {hi}/{n} after {time.time() - t0:.1f} s"
+                    + (f", ETA {eta:.0f} s" if c + 1 < chunks else ""))
             out[name] = rewards.reshape(acts.shape[:2]).astype(np.float32)
         out["_block_ids"] = self.episodes.block_ids
         return out
