@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-# Paper-scale defaults; override e.g. `make train ARGS="--preset smoke"`.
+# Paper-scale defaults; override e.g. `make train ARGS="--preset cpu"`.
 ARGS   ?=
 RUN    ?= latest
 
@@ -39,6 +39,9 @@ train: setup
 
 eval: setup
 	$(PY) -m wce_mjx.evaluate --run $(RUN) $(ARGS)
+	$(PY) -m wce_mjx.figures --run $(RUN)
+
+figures: setup
 	$(PY) -m wce_mjx.figures --run $(RUN)
 
 learning-check: setup

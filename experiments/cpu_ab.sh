@@ -32,7 +32,8 @@ PY=${PY:-.venv/bin/python}
 source "$(dirname "$0")/lib.sh"  # PY, small_run
 AB=${AB:-objective}
 case "$AB" in
-  objective) RES=experiments/results/cpu-ab; names=(logit probability); common=()
+  objective) RES=experiments/results/cpu-ab; names=(logit probability)
+    common=(--env.camera.fovy_deg 40)  # measured at the default field of view
     flags=("--ddpg.actor_objective logit --ddpg.actor_preact_l2 0"
            "--ddpg.actor_objective probability --ddpg.actor_preact_l2 0") ;;
   preact) RES=experiments/results/cpu-preact; names=(preact0 preact0.01)

@@ -1,6 +1,7 @@
 """The CPU learning check: does DDPG learn to grasp at the paper's workspace? (no GPU needed)
 
-Each arm is the paper's experiment scaled down to 2 CPU cores (about 7 minutes of training):
+Each arm is the paper's experiment scaled down to 2 CPU cores (about 7 minutes of training;
+the `cpu` preset of `python -m wce_mjx.train`):
 the 30 x 30 cm workspace, 32 x 32 RGB-D images at a 24 degree field of view (the workspace
 fills the image as at 128 px and 40 degrees), batch 32, replay 1,024 prefilled with 512,
 32 worlds, eps / sigma / beta schedules over 1,280 iterations, 3,200 iterations. It runs the
@@ -41,12 +42,8 @@ from typing import Any
 from wce_mjx import cli
 
 ROOT = Path(__file__).resolve().parents[1]
-# the scaled-down paper run: what every arm shares
-SMALL = ["--preset", "smoke", "--train_sl", "false", "--env.camera.fovy_deg", "24",
-         "--ddpg.batch_size", "32", "--ddpg.buffer_size", "1024", "--ddpg.prefill", "512",
-         "--ddpg.num_envs", "32", "--ddpg.per_beta_iters", "1280", "--ddpg.eps_iters", "1280",
-         "--ddpg.sigma_iters", "1280", "--chunk", "320", "--checkpoint_every", "1600",
-         "--sl.iterations", "320", "--eval_episodes", "20", "--eval_auc_grasps", "1000"]
+# the scaled-down paper run that every arm shares: wce_mjx.train's `cpu` preset
+SMALL = ["--preset", "cpu"]
 G16 = ["--net.critic", "glimpse", "--net.crop_px", "16"]  # 16 samples over 24 cm: the 32 px
 PROB = ["--ddpg.actor_objective", "probability"]  # image's own resolution; the old objective
 ARMS: dict[str, list[str]] = {  # arm -> its own flags

@@ -23,12 +23,11 @@ PYEOF
 }
 
 small_run() {  # small_run RUN ITERATIONS [train flags]: the CPU A/Bs' small version of the
-  # paper's run (32x32 images from the smoke preset, batch 32, replay 1,024 prefilled with 512,
-  # 32 worlds, eps / sigma / beta schedules over 1,280 iterations; 320 grasps per logged chunk)
+  # paper's run: wce_mjx.train's `cpu` preset (32x32 images at fovy 24, batch 32, replay 1,024
+  # prefilled with 512, 32 worlds, eps / sigma / beta schedules over 1,280 iterations; 320
+  # grasps per logged chunk) without progress evaluations (the A/Bs diagnose afterwards)
   local run=$1 iters=$2; shift 2
   rm -rf "experiments/runs/$run"
-  $PY -m wce_mjx.train --preset smoke --run_name "$run" --train_sl false \
-    --eval_every 0 --ddpg.iterations "$iters" --ddpg.batch_size 32 --ddpg.buffer_size 1024 \
-    --ddpg.prefill 512 --ddpg.num_envs 32 --ddpg.per_beta_iters 1280 --ddpg.eps_iters 1280 \
-    --ddpg.sigma_iters 1280 --chunk 320 --checkpoint_every 3200 --sl.iterations 320 "$@"
+  $PY -m wce_mjx.train --preset cpu --run_name "$run" --eval_every 0 \
+    --ddpg.iterations "$iters" "$@"
 }

@@ -57,7 +57,27 @@ def _smoke() -> TrainConfig:
         sl=SLConfig(iterations=64, batch_size=32))
 
 
-PRESETS: dict[str, Callable[[], TrainConfig]] = {"paper": TrainConfig, "smoke": _smoke}
+def _cpu() -> TrainConfig:
+    """The paper's run scaled down to 2 CPU cores (about 7 minutes of DDPG): the 30 x 30 cm
+    workspace, 32 x 32 RGB-D at a 24 degree field of view (the workspace fills the image as
+    at 128 px and 40 degrees), glimpse crops of 16 px (the image's own resolution over
+    24 cm), batch 32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
+    over 1,280 iterations, 3,200 iterations; progress evaluations every 1,600 iterations with
+    the critic's ROC AUC on 1,000 uniform random grasps; no SL. The learning check
+    (experiments/learning_check.py) and the CPU A/Bs (experiments/lib.sh small_run) start
+    from it."""
+    return TrainConfig(
+        preset="cpu", seeds=1, chunk=320, checkpoint_every=1600, train_sl=False,
+        eval_every=1600, eval_episodes=20, eval_auc_grasps=1000,
+        env=EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24.0)),
+        net=NetworkConfig(crop_px=16),
+        ddpg=DDPGConfig(iterations=3200, batch_size=32, buffer_size=1024, prefill=512,
+                        num_envs=32, per_beta_iters=1280, eps_iters=1280, sigma_iters=1280),
+        sl=SLConfig(iterations=320, batch_size=32))
+
+
+PRESETS: dict[str, Callable[[], TrainConfig]] = {"paper": TrainConfig, "smoke": _smoke,
+                                                 "cpu": _cpu}
 
 
 # ----------------------------------------------------------------------------- building
@@ -380,9 +400,11 @@ def main(argv: list[str] | None = None) -> int:
                     "grasping world. Any config field can be overridden, e.g. "
                     "--ddpg.batch_size 64 --env.camera.image_size 64.")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
-                        help="starting values: 'paper' (the paper's settings, default) or "
-                             "'smoke' (32x32 images, small batches, 128 iterations: a CPU in a "
-                             "few minutes)")
+                        help="starting values: 'paper' (the paper's settings, default), "
+                             "'cpu' (the paper's run scaled down to 2 CPU cores: 32x32 images, "
+                             "batch 32, 3,200 iterations, about 7 minutes) or 'smoke' (32x32 "
+                             "images, small batches, 128 iterations: the pipeline in a few "
+                             "minutes)")
     parser.add_argument("--resume", metavar="RUN",
                         help="continue a stopped run (folder name under experiments/runs/, a "
                              "path, or 'latest'); takes its config from the run folder")
