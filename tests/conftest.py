@@ -12,12 +12,14 @@ from wce_mjx.config import TrainConfig  # noqa: E402
 
 
 def tiny_cfg(**kw) -> TrainConfig:
-    """The smoke preset, shortened further for tests."""
+    """The smoke preset, shortened further for tests (validated)."""
     cfg = train.PRESETS["smoke"]()
     cfg = dataclasses.replace(cfg, chunk=16, checkpoint_every=32, eval_every=32, eval_episodes=1,
                               ddpg=dataclasses.replace(cfg.ddpg, iterations=64),
                               sl=dataclasses.replace(cfg.sl, iterations=32))
-    return dataclasses.replace(cfg, **kw)
+    cfg = dataclasses.replace(cfg, **kw)
+    cfg.validate()
+    return cfg
 
 
 @pytest.fixture(scope="session")

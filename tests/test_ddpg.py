@@ -242,22 +242,23 @@ def test_seed_groups_equal_vmap_over_all_seeds():
                                np.asarray(jax.vmap(f)(xs)), rtol=1e-6)
 
 
-def test_bad_settings_rejected_before_compile():
+def test_bad_settings_named_by_validate():
+    SMALL.validate()
     with pytest.raises(ConfigError, match="batch_size"):
-        _trainer(dataclasses.replace(SMALL, batch_size=65))
+        dataclasses.replace(SMALL, batch_size=65).validate()
     with pytest.raises(ConfigError, match="prefill"):
-        _trainer(dataclasses.replace(SMALL, prefill=65))
+        dataclasses.replace(SMALL, prefill=65).validate()
     with pytest.raises(ConfigError, match="actor_lr"):
-        _trainer(dataclasses.replace(SMALL, actor_lr=0.0))
+        dataclasses.replace(SMALL, actor_lr=0.0).validate()
     with pytest.raises(ConfigError, match="num_envs"):
-        _trainer(dataclasses.replace(SMALL, num_envs=0))
+        dataclasses.replace(SMALL, num_envs=0).validate()
     with pytest.raises(ConfigError, match="actor_objective"):
-        _trainer(dataclasses.replace(SMALL, actor_objective="q"))
+        dataclasses.replace(SMALL, actor_objective="q").validate()
     with pytest.raises(ConfigError, match="actor_preact_l2"):
-        _trainer(dataclasses.replace(SMALL, actor_preact_l2=-1.0))
+        dataclasses.replace(SMALL, actor_preact_l2=-1.0).validate()
     for share in (-0.1, 1.0):
         with pytest.raises(ConfigError, match="positive_share"):
-            _trainer(dataclasses.replace(SMALL, positive_share=share))
+            dataclasses.replace(SMALL, positive_share=share).validate()
 
 
 @pytest.mark.slow

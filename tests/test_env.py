@@ -291,13 +291,13 @@ def test_bad_inputs(env):
     with pytest.raises(ValueError, match="action"):
         E.action_to_pose(jnp.zeros((5, 2)))
     with pytest.raises(ConfigError, match="env.dt"):
-        E.GraspEnv(EnvConfig(dt=0.0))
+        EnvConfig(dt=0.0).validate()
     with pytest.raises(ConfigError, match="env.success_rise"):
-        E.GraspEnv(EnvConfig(success_rise=0.5))
+        EnvConfig(success_rise=0.5).validate()
     with pytest.raises(ConfigError, match="env.max_contact_points"):
-        E.GraspEnv(EnvConfig(max_contact_points=0))
+        EnvConfig(max_contact_points=0).validate()
     with pytest.raises(ConfigError, match="env.camera.image_size"):
-        E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=2)))
+        EnvConfig(camera=CameraConfig(image_size=2)).validate()
     with pytest.raises(ValueError, match="block_id"):
         env.mj_model_for_block(19)
 

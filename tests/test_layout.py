@@ -1,6 +1,7 @@
 """The package's shape: the core (`wce_mjx.*` outside `wce_mjx.lab`) is the paper and reads
 top to bottom, so its modules import each other only at module level, without a cycle, and
-never import the lab (benchmarks, probes, diagnoses, comparisons)."""
+never import the lab (benchmarks, probes, diagnoses, comparisons). Evaluating a trained run
+needs its config, world, networks and checkpoints, never the trainers."""
 
 from __future__ import annotations
 
@@ -109,3 +110,32 @@ def test_core_imports_its_modules_at_module_level():
     late = sorted({f"{m} -> {n}" for m, deps in graph().items() if not is_lab(m)
                    for n, top in deps if not top})
     assert not late, f"function-local imports of package modules in the core: {late}"
+
+
+TRAINERS = ("wce_mjx.train", "wce_mjx.ddpg", "wce_mjx.sl")
+EVALUATION = ("wce_mjx.evaluate", "wce_mjx.ablate", "wce_mjx.figures")
+
+
+def reachable(g: dict[str, list[tuple[str, bool]]], start: str) -> dict[str, str]:
+    """Every module `start` imports, directly or not -> the module that imports it."""
+    seen: dict[str, str] = {}
+    todo = [start]
+    while todo:
+        m = todo.pop()
+        for n, _ in g.get(m, ()):
+            if n in g and n not in seen and n != start:
+                seen[n] = m
+                todo.append(n)
+    return seen
+
+
+def test_reachable_follows_imports_of_imports():
+    g = {"a": [("b", True)], "b": [("c", False)], "c": [("a", True)], "d": [("a", True)]}
+    assert reachable(g, "a") == {"b": "a", "c": "b"}
+
+
+@pytest.mark.parametrize("module", EVALUATION)
+def test_evaluation_imports_no_trainer(module):
+    seen = reachable(graph(), module)
+    bad = [f"{t} (imported by {seen[t]})" for t in TRAINERS if t in seen]
+    assert not bad, f"{module} reaches the trainers: {bad}"

@@ -57,9 +57,9 @@ def test_bfloat16_compute_keeps_float32_params():
 
 def test_bad_network_settings():
     with pytest.raises(ConfigError, match="compute_dtype"):
-        make_networks(NetworkConfig(compute_dtype="fp8"), (32, 32, 4), 3)
+        NetworkConfig(compute_dtype="fp8").validate()
     with pytest.raises(ConfigError, match="net.channels"):
-        make_networks(NetworkConfig(channels=(32,), kernels=(7, 5)), (32, 32, 4), 3)
+        NetworkConfig(channels=(32,), kernels=(7, 5)).validate()
     with pytest.raises(ValueError, match="obs_shape"):
         make_networks(PAPER, (32, 32), 3)
     with pytest.raises(ConfigError, match="net.critic"):

@@ -87,6 +87,6 @@ def test_distill_loss_wraps_yaw():
     ({"train_search": SearchConfig(population=4, elites=9)}, "train_search.elites"),
     ({"train_search": SearchConfig(temperature=0.0)}, "train_search.temperature"),
 ])
-def test_invalid_values_rejected_before_compile(kw, field):
+def test_invalid_values_named_by_validate(kw, field):
     with pytest.raises(ConfigError, match=field):
-        _trainer(**kw)
+        dataclasses.replace(SMALL, **{"train_search": FAST_SEARCH, **kw}).validate()

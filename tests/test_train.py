@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import checkpoints, runs, train
+from wce_mjx import checkpoints, params, runs, train
 from wce_mjx.config import ConfigError, DDPGConfig, TrainConfig
 
 from .conftest import tiny_cfg
@@ -52,7 +52,7 @@ def test_resume_equals_uninterrupted(finished_run, tmp_path):
     assert first.get("stopped")
     assert checkpoints.latest_step(run_dir / "checkpoints" / "ddpg") == 32
     train.train(runs.load_config(run_dir), run_dir)
-    a, b = train.load_params(finished_run), train.load_params(run_dir)
+    a, b = params.load(finished_run), params.load(run_dir)
     for k in ("actor", "critic", "sl"):
         for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
             np.testing.assert_array_equal(x, y)
@@ -75,9 +75,9 @@ def test_time_limit_stops_with_a_checkpoint_then_resume_finishes(finished_run, t
     assert checkpoints.latest_step(run_dir / "checkpoints" / "ddpg") == 16
     assert not (run_dir / "summary.json").exists()
     # a run stopped inside DDPG exports and loads without SL, and says how far it got
-    train.export_params(run_dir)
+    params.export(run_dir)
     assert not (run_dir / "export" / "sl").exists()
-    part = train.load_params(run_dir)
+    part = params.load(run_dir)
     assert "sl" not in part and part["trained"] == {"ddpg": [16, 64]}
     summary = train.train(tiny_cfg(), run_dir)
     assert not summary.get("stopped")
@@ -93,8 +93,8 @@ def test_time_limit_stops_with_a_checkpoint_then_resume_finishes(finished_run, t
     again = train.train(tiny_cfg(), run_dir)
     assert (run_dir / "segments.jsonl").read_text().count("\n") == len(seg)
     assert again["phases"]["ddpg"]["total_wall_s"] == pytest.approx(total)
-    a = train.load_params(run_dir)
-    b = train.load_params(finished_run)
+    a = params.load(run_dir)
+    b = params.load(finished_run)
     assert a["trained"] == {"ddpg": [64, 64], "sl": [32, 32]}
     for x, y in zip(jax.tree_util.tree_leaves(a["actor"]), jax.tree_util.tree_leaves(b["actor"]),
                     strict=True):
@@ -224,7 +224,7 @@ def test_kill_minus_9_then_resume_matches(finished_run, tmp_path):
     assert runs.load_config(run_dir) == dataclasses.replace(cfg, run_name=str(run_dir))
     rc = subprocess.run([*args[:3], "--resume", str(run_dir)], cwd=ROOT, env=env).returncode
     assert rc == 0
-    a, b = train.load_params(finished_run), train.load_params(run_dir)
+    a, b = params.load(finished_run), params.load(run_dir)
     for k in ("actor", "critic", "sl"):
         for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
             np.testing.assert_array_equal(x, y)
@@ -248,7 +248,7 @@ def test_export_then_load_without_checkpoints(finished_run, tmp_path):
     size = sum(f.stat().st_size for f in (moved / runs.EXPORT).rglob("*") if f.is_file())
     full = sum(f.stat().st_size for f in (finished_run / "checkpoints").rglob("*") if f.is_file())
     assert size < full / 2
-    a, b = train.load_params(finished_run), train.load_params(moved)
+    a, b = params.load(finished_run), params.load(moved)
     for k in ("actor", "critic", "sl"):
         for x, y in zip(_leaves(a[k]), _leaves(b[k]), strict=True):
             np.testing.assert_array_equal(x, y)

@@ -53,11 +53,22 @@ def _placed(abstract_state: Any) -> Any:
     return jax.tree_util.tree_map(place, abstract_state)
 
 
-def restore(directory: Path, abstract_state: Any, step: int | None = None) -> tuple[int, Any]:
+def _restore_args(abstract_state: Any, partial: bool) -> Any:
+    if not partial:
+        return ocp.args.StandardRestore(abstract_state)
+    return ocp.args.PyTreeRestore(
+        item=abstract_state, partial_restore=True,
+        restore_args=ocp.checkpoint_utils.construct_restore_args(abstract_state))
+
+
+def restore(directory: Path, abstract_state: Any, step: int | None = None,
+            partial: bool = False) -> tuple[int, Any]:
     """Restore the newest (or given) step into the structure of `abstract_state`.
 
     abstract_state: a pytree of jax.ShapeDtypeStruct (e.g. from jax.eval_shape); leaves with
     a sharding are restored with it, the others onto this process's first device.
+    partial: `abstract_state` is a subtree of what was saved (nested dicts keyed by the saved
+    names, e.g. {"agent": {"actor": ...}} of a training state); only its arrays are read.
     """
     abstract_state = _placed(abstract_state)
     if not directory.exists():
@@ -67,11 +78,12 @@ def restore(directory: Path, abstract_state: Any, step: int | None = None) -> tu
         if step is None:
             raise CheckpointError(f"no complete checkpoint in {directory}")
         try:
-            state = mngr.restore(step, args=ocp.args.StandardRestore(abstract_state))
+            state = mngr.restore(step, args=_restore_args(abstract_state, partial))
         except Exception as e:  # orbax raises many types for unreadable data
             first = (str(e).strip().splitlines() or [""])[0][:200]
             older = [s for s in sorted(mngr.all_steps(), reverse=True) if s < step]
-            intact = next((s for s in older if _readable(mngr, s, abstract_state)), None)
+            intact = next((s for s in older if _readable(mngr, s, abstract_state, partial)),
+                          None)
             hint = (f"; the newest intact one is step {intact}: move {directory / str(step)} "
                     f"away to resume from it" if intact is not None else
                     "; no older intact checkpoint")
@@ -84,9 +96,10 @@ def restore(directory: Path, abstract_state: Any, step: int | None = None) -> tu
     return step, state
 
 
-def _readable(mngr: ocp.CheckpointManager, step: int, abstract_state: Any) -> bool:
+def _readable(mngr: ocp.CheckpointManager, step: int, abstract_state: Any,
+              partial: bool = False) -> bool:
     try:
-        mngr.restore(step, args=ocp.args.StandardRestore(abstract_state))
+        mngr.restore(step, args=_restore_args(abstract_state, partial))
         return True
     except Exception:  # noqa: BLE001 - any failure means "not intact"
         return False

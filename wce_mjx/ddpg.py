@@ -394,8 +394,8 @@ class Trainer:
 
 
 def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
-    """A Trainer for `task`; validates settings (before any compile)."""
-    cfg.validate()
+    """A Trainer for `task` (`cfg` is trusted to be valid: `DDPGConfig.validate`); checks
+    that the networks fit the task."""
     if tuple(nets.obs_shape) != tuple(task.obs_shape) or nets.action_dim != task.action_dim:
         raise ValueError(f"networks (obs {nets.obs_shape}, action {nets.action_dim}) do not match "
                          f"the task (obs {task.obs_shape}, action {task.action_dim})")

@@ -220,7 +220,6 @@ def _mj_model_cached(block_id: int, config: EnvConfig) -> mujoco.MjModel:
 def mj_model_for_block(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> mujoco.MjModel:
     """A fresh native MjModel of the scene with this object of the set `config.objects`
     (the catalog: 1..18). ValueError otherwise."""
-    config.validate()
     blocks.load(config.objects).block(block_id)
     return copy_model(_mj_model_cached(int(block_id), config))
 
@@ -334,12 +333,12 @@ def _convex_tables(models: list[mujoco.MjModel]) -> tuple[Any, ...]:
 
 
 class GraspEnv:
-    """The grasp environment (pure functions over `State`; vmap them for a batch)."""
+    """The grasp environment (pure functions over `State`; vmap them for a batch) of an
+    EnvConfig trusted to be valid (`EnvConfig.validate`)."""
 
     def __init__(self, config: EnvConfig = DEFAULT_CONFIG):
         if not isinstance(config, EnvConfig):
             raise ConfigError(f"config: expected an EnvConfig, got {type(config).__name__}")
-        config.validate()
         self.config = config
         self.phases = phase_steps(config)
         self.n_steps = int(sum(self.phases))
@@ -606,6 +605,15 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- as a DDPG task
 
+ACTION_DIM = 3  # (x, y, yaw) in [-1, 1]^3 (`action_to_pose`)
+CRITIC_OUTPUT = "probability"  # Q is the predicted success probability of a grasp
+
+
+def obs_shape(config: EnvConfig) -> tuple[int, int, int]:
+    """Shape of one observation (`GraspEnv.observe`): (S, S, 4), RGB + depth, uint8."""
+    s = config.camera.image_size
+    return (s, s, 4)
+
 
 @dataclasses.dataclass(frozen=True)
 class GraspTask:
@@ -625,14 +633,13 @@ class GraspTask:
             object.__setattr__(self, "block_ids", ids)
         for b in self.block_ids:
             self.env.objects.index(b)
-    action_dim: int = 3
-    critic_output: str = "probability"
+    action_dim: int = ACTION_DIM
+    critic_output: str = CRITIC_OUTPUT
     periodic_dims: tuple[int, ...] = (2,)  # yaw: the gripper is symmetric under a half turn
 
     @property
     def obs_shape(self) -> tuple[int, ...]:
-        s = self.env.config.camera.image_size
-        return (s, s, 4)
+        return obs_shape(self.env.config)
 
     def reset(self, key: chex.PRNGKey, n: int) -> Any:
         k_id, k_pose = jax.random.split(key)

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from wce_mjx import blocks, cli, runs, sharding, train
+from wce_mjx import blocks, cli, params, runs, sharding
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.env import GraspEnv
 from wce_mjx.rollout import SEARCH_SWITCHES, Evaluator, make_episodes, split_mask
@@ -75,9 +75,8 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
              approaches: tuple[str, ...], progress: bool = True,
              devices: int | None = None) -> dict[str, np.ndarray]:
     """Rewards [S, 18 * episodes] of every approach, on shared placements; the episode axis
-    is split over `devices` devices (default: all)."""
-
-    cfg.validate()
+    is split over `devices` devices (default: all). `cfg` is trusted to be valid
+    (`EvalConfig.validate`; the command line validates its own)."""
     for a in approaches:
         if a not in APPROACHES and a not in SEARCH_SWITCHES:
             known = list(dict.fromkeys(APPROACHES + tuple(SEARCH_SWITCHES)))
@@ -197,11 +196,11 @@ def load(run: str, objects: str | None = None) -> tuple[Any, Any, dict[str, Any]
     """(env, nets, params, run_dir) of a trained run; `objects`: evaluate on this object set
     instead of the run's own (the networks take any object: image in, grasp out)."""
     run_dir = runs.resolve_run(run)
-    params = train.load_params(run_dir)
-    env_cfg = params["config"].env
+    loaded = params.load(run_dir)
+    env_cfg = loaded["config"].env
     if objects is not None:
         env_cfg = dataclasses.replace(env_cfg, objects=objects)
-    return GraspEnv(env_cfg), params["nets"], params, run_dir
+    return GraspEnv(env_cfg), loaded["nets"], loaded, run_dir
 
 
 def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,

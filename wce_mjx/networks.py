@@ -437,7 +437,7 @@ class Networks:
     def check_params(self, params: Params, which: str) -> None:
         """ValueError naming `which` ('actor_params'/'critic_params') unless `params` has the
         structure and shapes these networks make (checked by abstract evaluation, no compile)."""
-        want = _abstract_params(self)[0 if which.startswith("actor") else 1]
+        want = abstract_params(self)[0 if which.startswith("actor") else 1]
         ok = jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(params) and all(
             tuple(jnp.shape(g)) == w.shape for g, w in zip(
                 jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(want), strict=True))
@@ -482,8 +482,9 @@ class Networks:
 
 
 @functools.lru_cache(maxsize=64)
-def _abstract_params(nets: Networks) -> tuple[Any, Any]:
-    """Shapes of (actor, critic) params, by abstract evaluation (cached per Networks)."""
+def abstract_params(nets: Networks) -> tuple[Any, Any]:
+    """Shapes of one agent's (actor, critic) params, jax.ShapeDtypeStruct pytrees, by abstract
+    evaluation of `Networks.init` (nothing runs; cached per Networks)."""
     return jax.eval_shape(nets.init, jax.random.PRNGKey(0))
 
 
@@ -491,8 +492,8 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
                   critic_output: str = "probability", env: EnvConfig | None = None) -> Networks:
     """Build the actor and critic of `config` for images [S, S, C] or vectors [D] (no trunk;
     the paper's critic only). The glimpse and fmap critics and the coord actor need `env`
-    (the camera and the action scale) to know where a grasp lies in the image."""
-    config.validate()
+    (the camera and the action scale) to know where a grasp lies in the image. `config` is
+    trusted to be valid (`NetworkConfig.validate`)."""
     if critic_output not in ("probability", "value"):
         raise ValueError(f"critic_output must be 'probability' or 'value', got {critic_output!r}")
     if action_dim < 1:

@@ -50,6 +50,7 @@ PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0
 
 
 def load_config(run_dir: Path) -> TrainConfig:
+    """The validated TrainConfig of a run folder (ConfigError if missing or invalid)."""
     path = run_dir / "config.json"
     if not path.exists():
         raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
@@ -57,7 +58,9 @@ def load_config(run_dir: Path) -> TrainConfig:
     for section, fields in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
         for field, value in fields.items():
             data.setdefault(section, {}).setdefault(field, value)
-    return cli.from_dict(TrainConfig, data)
+    cfg = cli.from_dict(TrainConfig, data)
+    cfg.validate()
+    return cfg
 
 
 def resolve_run(name: str) -> Path:

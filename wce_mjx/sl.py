@@ -157,8 +157,8 @@ class SLTrainer:
 def make_sl_trainer(cfg: SLConfig, nets: Networks, env: Any,
                     block_ids: tuple[int, ...] = ()) -> SLTrainer:
     """The SL trainer on `block_ids` (default: the env's training objects, which all need
-    predefined grasps: ValueError otherwise)."""
-    cfg.validate()
+    predefined grasps: ValueError otherwise); `cfg` is trusted to be valid
+    (`SLConfig.validate`)."""
     block_ids = tuple(block_ids) or env.objects.train_ids
     missing = [env.objects.block(b).name for b in block_ids if not env.objects.block(b).grasps]
     if missing:

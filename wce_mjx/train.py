@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from wce_mjx import checkpoints, cli, ddpg, rollout, sharding, sl
+from wce_mjx import checkpoints, cli, ddpg, params, rollout, sharding, sl
 from wce_mjx.config import (
     CameraConfig,
     ConfigError,
@@ -42,8 +42,8 @@ from wce_mjx.config import (
     TrainConfig,
 )
 from wce_mjx.env import GraspEnv, GraspTask
-from wce_mjx.networks import Networks, make_networks
-from wce_mjx.runs import EXPORT, RUNS, Logger, load_config, record_segment, resolve_run
+from wce_mjx.networks import Networks
+from wce_mjx.runs import RUNS, Logger, load_config, record_segment, resolve_run
 
 
 def _smoke() -> TrainConfig:
@@ -131,14 +131,12 @@ ProgressFn = Callable[[TrainConfig, GraspEnv, Networks], Callable[[Any], dict[st
 
 @functools.lru_cache(maxsize=8)
 def build(cfg: TrainConfig) -> tuple[GraspEnv, Networks, list[Phase]]:
-    """Env, networks and the phases of a run, without a progress evaluator (nothing is
-    compiled here; cached per config, so a resumed run in the same process reuses the
-    compiled chunks)."""
-    cfg.validate()
+    """Env, networks and the phases of a validated config, without a progress evaluator
+    (nothing is compiled here; cached per config, so a resumed run in the same process reuses
+    the compiled chunks)."""
     env = GraspEnv(cfg.env)
     task = GraspTask(env)
-    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output,
-                         cfg.env)
+    nets = params.networks(cfg)  # the networks `params.load` rebuilds the parameters with
     trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
     rounds = cfg.chunk // cfg.ddpg.num_envs
     seeds = functools.partial(over_seeds, seeds=cfg.phase_seeds("sl"), seed_vmap=cfg.seed_vmap)
@@ -292,6 +290,8 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
           progress_fn: ProgressFn | None = rollout.progress_evaluator) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
 
+    cfg: a validated TrainConfig (`TrainConfig.validate`; the command line and
+    `runs.load_config` validate the configs they make).
     devices: how many devices share the seeds (default: the most that divide cfg.seeds).
     time_limit_s: stop (with a checkpoint, resumable) after the first chunk that ends past
     this many seconds from now.
@@ -299,7 +299,6 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     [S]), logged as phase "eval" every cfg.eval_every iterations; None evaluates nothing.
     """
     deadline = None if time_limit_s is None else time.time() + time_limit_s
-    cfg.validate()
     mesh = sharding.mesh_for(devices, cfg.seeds, "seeds")
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg_path = run_dir / "config.json"
@@ -331,66 +330,6 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
         logger.close()
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-def _params_of(phase: str, state: Any) -> dict[str, Any]:
-    if phase == "ddpg":
-        return {"actor": state.agent.actor, "critic": state.agent.critic}
-    return {"sl": state.params}
-
-
-def load_params(run_dir: Path) -> dict[str, Any]:
-    """Trained parameters of a run (leading seed axis): {'actor', 'critic', 'sl'} plus
-    'config', 'nets' and 'trained' ({phase: [iteration reached, iterations]}). Read from the
-    checkpoints, or, where a phase has none, from the run's `export/` folder (`--export`:
-    parameters alone, small enough to move between machines). A phase other than DDPG that
-    never started is left out, with a warning."""
-    cfg = load_config(run_dir)
-    _, nets, phases = build(cfg)
-    out: dict[str, Any] = {"config": cfg, "nets": nets}
-    for phase in phases:
-        abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
-        ck = run_dir / "checkpoints" / phase.name
-        if (phase.name != "ddpg" and checkpoints.latest_step(ck) is None
-                and not (run_dir / EXPORT / phase.name).exists()):
-            print(f"warning: {phase.name} has not started in {run_dir} (no checkpoint); its "
-                  f"parameters are left out", file=sys.stderr)
-            continue
-        if checkpoints.latest_step(ck) is None and (run_dir / EXPORT / phase.name).exists():
-            want = jax.eval_shape(lambda s, n=phase.name: _params_of(n, s), abstract)
-            step, params = checkpoints.restore(run_dir / EXPORT / phase.name, want)
-        else:
-            step, state = checkpoints.restore(ck, abstract)
-            params = _params_of(phase.name, state)
-        if step < phase.iterations:
-            print(f"warning: {phase.name} parameters are at iteration {step} of "
-                  f"{phase.iterations} (run not finished)", file=sys.stderr)
-        out.update(params)
-        out.setdefault("trained", {})[phase.name] = [int(step), int(phase.iterations)]
-    return out
-
-
-def export_params(run_dir: Path) -> Path:
-    """Write the newest parameters of every phase to `<run>/export/<phase>/` (Orbax, no
-    replay buffer or optimiser state: ~15 MB per 5 seeds and network) and return the folder."""
-    cfg = load_config(run_dir)
-    _, _, phases = build(cfg)
-    for phase in phases:
-        abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
-        if phase.name != "ddpg" and checkpoints.latest_step(
-                run_dir / "checkpoints" / phase.name) is None:
-            print(f"warning: {phase.name} has not started (no checkpoint); not exported",
-                  file=sys.stderr)
-            continue
-        ck = run_dir / "checkpoints" / phase.name
-        step = checkpoints.latest_step(ck)
-        if step is not None and checkpoints.latest_step(run_dir / EXPORT / phase.name) == step:
-            print(f"{phase.name}: iteration {step} is exported already")
-            continue
-        step, state = checkpoints.restore(ck, abstract)
-        checkpoints.save(run_dir / EXPORT / phase.name, step, _params_of(phase.name, state),
-                         keep=1)
-    return run_dir / EXPORT
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -426,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     sharding.setup(args)
     if args.export:
         try:
-            print(f"exported to {export_params(resolve_run(args.export))}")
+            print(f"exported to {params.export(resolve_run(args.export))}")
         except (ConfigError, checkpoints.CheckpointError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
@@ -444,14 +383,14 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError(f"--resume takes the run's own config; do not also pass "
                                   f"{', '.join('--' + k for k in given)}")
             run_dir = resolve_run(args.resume)
-            cfg = load_config(run_dir)
+            cfg = load_config(run_dir)  # validated
         else:
             cfg = cli.apply(PRESETS[args.preset](), given)
+            cfg.validate()
             name = cfg.run_name or f"{cfg.preset}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
             run_dir = RUNS / name
             if (run_dir / "config.json").exists():
                 raise ConfigError(f"run_name: {run_dir} already exists; use --resume {name}")
-        cfg.validate()
         sharding.resolve_devices(args.devices, cfg.seeds, "seeds")
     except (ConfigError, ValueError) as e:
         parser.error(str(e))

@@ -1,0 +1,124 @@
+"""Trained parameters of a run, rebuilt from its config and networks alone (no trainer).
+
+A run's parameters are {"actor", "critic"} (phase "ddpg") and "sl" (phase "sl": the actor's
+architecture regressed onto predefined grasps), each a pytree whose leaves carry a leading
+seed axis [S, ...] (S = `TrainConfig.phase_seeds(phase)`). Their shapes come from
+`jax.eval_shape` of the networks' init (`abstract`), the way Brax's `load_policy` rebuilds a
+policy from its network config: nothing is compiled, no world and no trainer is built.
+
+`load` reads each phase's parameters from the newest training checkpoint, restoring only
+their subtree of the saved state (the replay, worlds and optimiser state are not read), or,
+where a phase has no checkpoint, from `<run>/export/<phase>/` (`export`: the parameters alone,
+small enough to move between machines).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from wce_mjx import checkpoints, env, runs
+from wce_mjx.config import TrainConfig
+from wce_mjx.networks import Networks, abstract_params, make_networks
+
+PHASES = ("ddpg", "sl")
+
+
+def networks(cfg: TrainConfig) -> Networks:
+    """The actor and critic of a run: `cfg.net` on the grasp world's observations
+    (`env.obs_shape(cfg.env)`) and actions (`env.ACTION_DIM`)."""
+    return make_networks(cfg.net, env.obs_shape(cfg.env), env.ACTION_DIM, env.CRITIC_OUTPUT,
+                         cfg.env)
+
+
+def phases(cfg: TrainConfig) -> tuple[str, ...]:
+    """The phases a run trains: "ddpg", then "sl" with `cfg.train_sl`."""
+    return PHASES if cfg.train_sl else PHASES[:1]
+
+
+def iterations(cfg: TrainConfig, phase: str) -> int:
+    """How many iterations `phase` trains for."""
+    return {"ddpg": cfg.ddpg.iterations, "sl": cfg.sl.iterations}[phase]
+
+
+def abstract(cfg: TrainConfig, phase: str, nets: Networks | None = None) -> dict[str, Any]:
+    """The parameters of `phase` as jax.ShapeDtypeStruct pytrees with the leading seed axis:
+    {"actor": ..., "critic": ...} for "ddpg", {"sl": ...} for "sl"."""
+    actor, critic = abstract_params(nets or networks(cfg))
+    n = cfg.phase_seeds(phase)
+
+    def seeds(tree: Any) -> Any:
+        return jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct((n, *x.shape), x.dtype),
+                                      tree)
+
+    return {"actor": seeds(actor), "critic": seeds(critic)} if phase == "ddpg" else {
+        "sl": seeds(actor)}
+
+
+# Where a phase's parameters lie in its checkpointed training state, by the state's field
+# names (ddpg.TrainState.agent.actor / .critic, sl.SLState.params), and back.
+def _in_state(phase: str, params: dict[str, Any]) -> dict[str, Any]:
+    return {"agent": params} if phase == "ddpg" else {"params": params["sl"]}
+
+
+def _from_state(phase: str, state: dict[str, Any]) -> dict[str, Any]:
+    return dict(state["agent"]) if phase == "ddpg" else {"sl": state["params"]}
+
+
+def from_checkpoint(ckpt_dir: Path, cfg: TrainConfig, phase: str,
+                    nets: Networks | None = None) -> tuple[int, dict[str, Any]]:
+    """(step, parameters) of the newest training checkpoint of `phase` in `ckpt_dir`, read
+    without the rest of the training state; CheckpointError when missing or mismatched."""
+    want = _in_state(phase, abstract(cfg, phase, nets))
+    step, state = checkpoints.restore(ckpt_dir, want, partial=True)
+    return step, _from_state(phase, state)
+
+
+def load(run_dir: Path) -> dict[str, Any]:
+    """Trained parameters of a run (leading seed axis): {'actor', 'critic', 'sl'} plus
+    'config' (its TrainConfig), 'nets' (its Networks) and 'trained' ({phase: [iteration
+    reached, iterations]}). A phase other than DDPG that never started is left out, with a
+    warning; a DDPG phase without checkpoint or export raises CheckpointError."""
+    cfg = runs.load_config(run_dir)
+    nets = networks(cfg)
+    out: dict[str, Any] = {"config": cfg, "nets": nets, "trained": {}}
+    for phase in phases(cfg):
+        ckpt, exported = run_dir / "checkpoints" / phase, run_dir / runs.EXPORT / phase
+        if checkpoints.latest_step(ckpt) is None and exported.exists():
+            step, params = checkpoints.restore(exported, abstract(cfg, phase, nets))
+        elif checkpoints.latest_step(ckpt) is None and phase != "ddpg":
+            print(f"warning: {phase} has not started in {run_dir} (no checkpoint); its "
+                  f"parameters are left out", file=sys.stderr)
+            continue
+        else:
+            step, params = from_checkpoint(ckpt, cfg, phase, nets)
+        total = iterations(cfg, phase)
+        if step < total:
+            print(f"warning: {phase} parameters are at iteration {step} of {total} (run not "
+                  f"finished)", file=sys.stderr)
+        out.update(params)
+        out["trained"][phase] = [int(step), int(total)]
+    return out
+
+
+def export(run_dir: Path) -> Path:
+    """Write the newest parameters of every phase to `<run>/export/<phase>/` (Orbax, no
+    replay buffer or optimiser state: ~15 MB per 5 seeds and network) and return the folder."""
+    cfg = runs.load_config(run_dir)
+    nets = networks(cfg)
+    for phase in phases(cfg):
+        ckpt, exported = run_dir / "checkpoints" / phase, run_dir / runs.EXPORT / phase
+        step = checkpoints.latest_step(ckpt)
+        if phase != "ddpg" and step is None:
+            print(f"warning: {phase} has not started (no checkpoint); not exported",
+                  file=sys.stderr)
+            continue
+        if step is not None and checkpoints.latest_step(exported) == step:
+            print(f"{phase}: iteration {step} is exported already")
+            continue
+        step, params = from_checkpoint(ckpt, cfg, phase, nets)
+        checkpoints.save(exported, step, params, keep=1)
+    return run_dir / runs.EXPORT
