@@ -7,6 +7,7 @@ once more for one world. ~65 s on 2 CPU cores (measured).
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import jax
@@ -318,3 +319,24 @@ def test_native_model_layout(env):
     ok = {frozenset((E.TABLE_GEOM, c)) for c in E.CUBE_GEOMS}
     ok |= {frozenset((f, c)) for f in E.FINGER_GEOMS for c in E.CUBE_GEOMS}
     assert pairs == ok
+
+
+# sha256 of make_xml's output over every object of a set, concatenated in id order; recorded
+# from the MJCF f-string that scene.xml replaced, so a byte of difference fails
+SCENE_DIGESTS = {
+    "catalog": (EnvConfig(), "e74e7cf0f5c61d889e1ba2bea1bc5b6c5845f37629faba7a6b0cf3bdd469c799"),
+    "novel": (EnvConfig(objects="assets/novel.json"),
+              "c3188836e937a8b528c51228d5b7b6569926240e9cd1cfde0d9aeadf04ce93eb"),
+    "custom": (EnvConfig(max_contact_points=12, dt=0.002, solver_iterations=6, ls_iterations=8,
+                         grip_force=20.0),
+               "ce7fb0c14981dabdb564804b650065ccda1d8b5e8cb244494b0d91cadca8f36f"),
+}
+
+
+@pytest.mark.parametrize("name", SCENE_DIGESTS)
+def test_scene_template_makes_the_recorded_model(name):
+    cfg, digest = SCENE_DIGESTS[name]
+    h = hashlib.sha256()
+    for b in blocks.load(cfg.objects).ids:
+        h.update(E.make_xml(b, cfg).encode())
+    assert h.hexdigest() == digest

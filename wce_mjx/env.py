@@ -67,6 +67,7 @@ import dataclasses
 import functools
 import io
 import math
+from pathlib import Path
 from typing import Any
 
 import chex
@@ -118,6 +119,10 @@ QPOS_GRIPPER = slice(7, 11)
 QPOS_FINGERS = slice(11, 13)
 
 
+# the scene's MJCF with str.format fields (`make_xml` fills them)
+SCENE = (Path(__file__).parent / "scene.xml").read_text()
+
+
 def _f(v) -> str:
     return " ".join(f"{float(x):.12g}" for x in np.atleast_1d(v))
 
@@ -146,68 +151,18 @@ def make_xml(block_id: int, config: EnvConfig = DEFAULT_CONFIG) -> str:
     fz = -(PALM_HALF[2] + FINGER_H_HALF)
     fy = OPEN_HALF + FINGER_T_HALF
     fsize = _f([FINGER_W_HALF, FINGER_T_HALF, FINGER_H_HALF])
-    g = config.grip_force
     custom = ""
     if config.max_contact_points > 0:  # read by mjx.put_model (collision_driver), not by C
         custom = (f'\n  <custom><numeric name="max_contact_points" '
                   f'data="{config.max_contact_points}"/></custom>')
-    return f"""<mujoco model="wce_grasp">
-  <!-- block {block_id} ({b.name}) -->
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{config.dt}" integrator="implicitfast" cone="pyramidal" impratio="1"
-          solver="Newton" iterations="{config.solver_iterations}"
-          ls_iterations="{config.ls_iterations}">
-    <flag eulerdamp="disable"/>
-  </option>
-  <asset>
-    <material name="table" rgba="0.6 0.6 0.6 1"/>
-    <material name="block" rgba="0.85 0.25 0.2 1"/>
-    <material name="gripper" rgba="0.2 0.2 0.8 1"/>{meshes_xml}
-  </asset>
-  <default>
-    <geom condim="3" friction="1 0.005 0.0001" solref="0.01 1" solimp="0.9 0.95 0.001"/>
-  </default>
-  <worldbody>
-    <light pos="0 0 1.5" dir="0 0 -1"/>
-    <geom name="table" type="plane" size="0.5 0.5 0.01" contype="1" conaffinity="0"
-          material="table"/>
-    <body name="block" pos="0 0 0.025">
-      <freejoint name="block"/>
-      <inertial pos="0 0 0" mass="{b.mass:.12g}" quat="{_f(iquat)}"
-                diaginertia="{_f(moments)}"/>
-      {cubes_xml}
-    </body>
-    <body name="gripper" pos="0 0 0" gravcomp="1">
-      <joint name="gx" type="slide" axis="1 0 0"/>
-      <joint name="gy" type="slide" axis="0 1 0"/>
-      <joint name="gz" type="slide" axis="0 0 1"/>
-      <joint name="gyaw" type="hinge" axis="0 0 1"/>
-      <geom name="palm" type="box" size="{_f(PALM_HALF)}" contype="0" conaffinity="0"
-            mass="{PALM_MASS}" group="{GRIPPER_GROUP}" material="gripper"/>
-      <body name="finger_l" gravcomp="1">
-        <joint name="finger_l" type="slide" axis="0 -1 0" armature="0.01"/>
-        <geom name="finger_l" type="box" size="{fsize}" pos="0 {fy:.9g} {fz:.9g}" contype="4"
-              conaffinity="0" mass="{FINGER_MASS}" group="{GRIPPER_GROUP}" material="gripper"/>
-      </body>
-      <body name="finger_r" gravcomp="1">
-        <joint name="finger_r" type="slide" axis="0 1 0" armature="0.01"/>
-        <geom name="finger_r" type="box" size="{fsize}" pos="0 {-fy:.9g} {fz:.9g}" contype="4"
-              conaffinity="0" mass="{FINGER_MASS}" group="{GRIPPER_GROUP}" material="gripper"/>
-      </body>
-    </body>
-  </worldbody>{custom}
-  <actuator>
-    <position name="gx" joint="gx" kp="{XY_KP}" kv="{XY_KV}" forcerange="-{XY_FORCE} {XY_FORCE}"/>
-    <position name="gy" joint="gy" kp="{XY_KP}" kv="{XY_KV}" forcerange="-{XY_FORCE} {XY_FORCE}"/>
-    <position name="gz" joint="gz" kp="{XY_KP}" kv="{XY_KV}" forcerange="{_f(Z_FORCE)}"/>
-    <position name="gyaw" joint="gyaw" kp="{YAW_KP}" kv="{YAW_KV}"/>
-    <position name="finger_l" joint="finger_l" kp="{FINGER_KP}" kv="{FINGER_KV}"
-              forcerange="-{g} {g}"/>
-    <position name="finger_r" joint="finger_r" kp="{FINGER_KP}" kv="{FINGER_KV}"
-              forcerange="-{g} {g}"/>
-  </actuator>
-</mujoco>
-"""
+    return SCENE.format(
+        block_id=block_id, name=b.name, dt=config.dt, solver_iterations=config.solver_iterations,
+        ls_iterations=config.ls_iterations, meshes=meshes_xml, mass=b.mass, iquat=_f(iquat),
+        moments=_f(moments), cubes=cubes_xml, palm_half=_f(PALM_HALF), palm_mass=PALM_MASS,
+        gripper_group=GRIPPER_GROUP, fsize=fsize, fy=fy, fy_neg=-fy, fz=fz,
+        finger_mass=FINGER_MASS, custom=custom, xy_kp=XY_KP, xy_kv=XY_KV, xy_force=XY_FORCE,
+        z_force=_f(Z_FORCE), yaw_kp=YAW_KP, yaw_kv=YAW_KV, finger_kp=FINGER_KP,
+        finger_kv=FINGER_KV, grip_force=config.grip_force)
 
 
 @functools.lru_cache(maxsize=64)
