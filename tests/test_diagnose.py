@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from wce_mjx import blocks, evaluate, rollout
+from wce_mjx import blocks, evaluate, evaluator
 from wce_mjx.config import EvalConfig
 from wce_mjx.lab import diagnose
 
@@ -36,7 +36,7 @@ def test_saturated_actor_and_distances(finished_run):
     """A scaled-up actor is reported saturated in every state; the distances are those of
     the actions themselves."""
     env, nets, params, _ = evaluate.load(str(finished_run))
-    ep = rollout.make_episodes(env, EvalConfig(episodes=1), blocks.TRAIN_IDS)
+    ep = evaluator.make_episodes(env, EvalConfig(episodes=1), blocks.TRAIN_IDS)
     pick = lambda t: jax.tree_util.tree_map(lambda x: 1e4 * x[0], t)  # noqa: E731
     r = diagnose.networks_report(nets, pick(params["actor"]),
                                  jax.tree_util.tree_map(lambda x: x[0], params["critic"]),

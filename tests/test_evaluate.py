@@ -5,35 +5,35 @@ import json
 import numpy as np
 import pytest
 
-from wce_mjx import ablate, evaluate, figures, rollout, runs
+from wce_mjx import ablate, evaluate, evaluator, figures, report, runs, stats
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
 
 
 def test_interval_formula_matches_paper():
     # paper: 62.91% over 1100 test episodes -> +- 2.85%; 97.57% over 700 -> +- 1.14%
-    assert 100 * evaluate.ci95(0.6291, 1100) == pytest.approx(2.85, abs=0.01)
-    assert 100 * evaluate.ci95(0.9757, 700) == pytest.approx(1.14, abs=0.01)
-    assert evaluate.ci95(0.0, 100) == 0.0
+    assert 100 * stats.ci95(0.6291, 1100) == pytest.approx(2.85, abs=0.01)
+    assert 100 * stats.ci95(0.9757, 700) == pytest.approx(1.14, abs=0.01)
+    assert stats.ci95(0.0, 100) == 0.0
 
 
 def test_mcnemar_exact():
     a = np.array([1, 1, 1, 1, 0, 0, 0, 0, 1, 1], bool)
     b = np.array([1, 1, 0, 0, 0, 0, 0, 0, 1, 1], bool)
-    r = evaluate.mcnemar_exact(a, b)
+    r = stats.mcnemar_exact(a, b)
     assert (r["a_only"], r["b_only"], r["discordant"]) == (2, 0, 2)
     assert r["p_value"] == pytest.approx(0.5)  # 2 * (1/2)^2
-    assert evaluate.mcnemar_exact(a, a)["p_value"] == 1.0
+    assert stats.mcnemar_exact(a, a)["p_value"] == 1.0
     # 10 vs 0 discordant: p = 2 / 2^10
     x = np.r_[np.ones(10), np.zeros(5)].astype(bool)
-    assert evaluate.mcnemar_exact(x, np.zeros(15, bool))["p_value"] == pytest.approx(2 / 1024)
+    assert stats.mcnemar_exact(x, np.zeros(15, bool))["p_value"] == pytest.approx(2 / 1024)
 
 
 def test_search_configs_of_approaches():
     base = SearchConfig(iterations=5, population=32)
-    ce = rollout.search_config(base, "CE")
+    ce = evaluator.search_config(base, "CE")
     assert (ce.actor_init, ce.weighted, ce.record_best) == (False, False, False)
     assert (ce.iterations, ce.population) == (5, 32)
-    w = rollout.search_config(base, "DDPG-WCE")
+    w = evaluator.search_config(base, "DDPG-WCE")
     assert (w.actor_init, w.weighted, w.record_best) == (True, True, True)
 
 
@@ -44,7 +44,7 @@ def test_summarise_pairs_and_splits():
     rng = np.random.default_rng(0)
     r = {"_block_ids": ids, "DDPG": rng.integers(0, 2, (2, 72)).astype(float),
          "DDPG-WCE": rng.integers(0, 2, (2, 72)).astype(float)}
-    s = evaluate.summarise(r)
+    s = stats.summarise(r)
     tr = s["splits"]["train"]["DDPG"]
     m = np.isin(ids, blocks.TRAIN_IDS)
     assert tr["episodes_per_seed"] == 7 * 4
@@ -59,13 +59,13 @@ def test_sl_with_fewer_seeds_is_paired_over_its_seeds():
     rng = np.random.default_rng(1)
     r = {"_block_ids": ids, "SL": rng.integers(0, 2, (1, 72)).astype(float),
          "DDPG-WCE": rng.integers(0, 2, (3, 72)).astype(float)}
-    s = evaluate.summarise(r)
+    s = stats.summarise(r)
     te = s["splits"]["test"]
-    m = rollout.split_mask(ids, "test")
+    m = stats.split_mask(ids, "test")
     assert te["SL"]["seeds"] == 1 and te["DDPG-WCE"]["seeds"] == 3
-    assert te["SL"]["paired_vs_DDPG-WCE"] == evaluate.mcnemar_exact(r["SL"][:, m],
+    assert te["SL"]["paired_vs_DDPG-WCE"] == stats.mcnemar_exact(r["SL"][:, m],
                                                                     r["DDPG-WCE"][:1, m])
-    md = evaluate.table1_markdown(s, {"seeds": 3})
+    md = report.table1_markdown(s, {"seeds": 3})
     assert "SL 1 (paired over those)" in md
 
 
@@ -81,7 +81,7 @@ def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     outcomes = runs.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
     assert set(outcomes) == set(evaluate.APPROACHES) | {"_block_ids"}
     assert outcomes["DDPG"].shape == (data["meta"]["seeds"], 18)
-    assert evaluate.summarise(outcomes)["splits"]["test"]["DDPG"]["rate"] == pytest.approx(
+    assert stats.summarise(outcomes)["splits"]["test"]["DDPG"]["rate"] == pytest.approx(
         data["splits"]["test"]["DDPG"]["rate"])
     assert ablate.main(args) == 0
     for f in ("ablation.json", "ablation.md", "ablation_per_block.csv",
@@ -109,8 +109,6 @@ def test_bad_eval_input(capsys, finished_run):
 
 
 def test_table1_says_when_it_is_a_smoke_test():
-    from wce_mjx import evaluate
-
     empty = {"splits": {"train": {}, "test": {}}}
-    assert "smoke test, not a result" in evaluate.table1_markdown(empty, {"episodes": 2})
-    assert "smoke test" not in evaluate.table1_markdown(empty, {"episodes": 100})
+    assert "smoke test, not a result" in report.table1_markdown(empty, {"episodes": 2})
+    assert "smoke test" not in report.table1_markdown(empty, {"episodes": 100})

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from wce_mjx import blocks, evaluate, rollout
+from wce_mjx import blocks, evaluate, evaluator, figures, report, stats
 from wce_mjx import env as E
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, EvalConfig
 
@@ -110,8 +110,8 @@ def test_mesh_objects_render_their_height(custom_env):
 
 def test_novel_set_keeps_the_catalog_placements():
     cfg = EvalConfig(episodes=2)
-    cat = rollout.make_episodes(E.GraspEnv(EnvConfig(camera=CAM)), cfg)
-    nov = rollout.make_episodes(E.GraspEnv(EnvConfig(objects=str(NOVEL), camera=CAM)), cfg)
+    cat = evaluator.make_episodes(E.GraspEnv(EnvConfig(camera=CAM)), cfg)
+    nov = evaluator.make_episodes(E.GraspEnv(EnvConfig(objects=str(NOVEL), camera=CAM)), cfg)
     n = len(cat.block_ids)
     assert len(nov.block_ids) == n + 8 * 2
     np.testing.assert_array_equal(nov.block_ids[:n], cat.block_ids)
@@ -119,7 +119,7 @@ def test_novel_set_keeps_the_catalog_placements():
     np.testing.assert_array_equal(np.asarray(nov.obs[:n]), np.asarray(cat.obs))
     assert set(nov.block_ids[n:]) == set(range(19, 27))
     # progress evaluation leaves novel objects out; Table I reports them as their own split
-    mask = rollout.split_mask(nov.block_ids, "novel", blocks.load(NOVEL))
+    mask = stats.split_mask(nov.block_ids, "novel", blocks.load(NOVEL))
     assert mask.sum() == 16 and not mask[:n].any()
 
 
@@ -129,19 +129,19 @@ def test_summaries_add_a_novel_column():
     rng = np.random.default_rng(0)
     r = {"_block_ids": ids, "DDPG": rng.integers(0, 2, (1, len(ids))).astype(float),
          "DDPG-WCE": rng.integers(0, 2, (1, len(ids))).astype(float)}
-    s = evaluate.summarise(r, objects=objs)
+    s = stats.summarise(r, objects=objs)
     assert list(s["splits"]) == ["train", "test", "novel"]
     nov = s["splits"]["novel"]["DDPG"]
     assert nov["episodes_per_seed"] == 8 * 3
     assert nov["rate"] == pytest.approx(r["DDPG"][:, -24:].mean())
     assert "paired_vs_DDPG-WCE" in nov
-    md = evaluate.table1_markdown(s, {"run": "x", "seeds": 1, "episodes": 3})
+    md = report.table1_markdown(s, {"run": "x", "seeds": 1, "episodes": 3})
     header = next(ln for ln in md.splitlines() if ln.startswith("| Approach"))
     assert header.endswith("| Novel (ours) | Novel paired vs DDPG-WCE |")
     assert md.splitlines()[-1].count("|") == header.count("|") == 9  # 8 columns
     # the catalog alone: no novel column
     cat_ids = np.repeat(np.arange(1, 19), 3)
-    s2 = evaluate.summarise({"_block_ids": cat_ids, "DDPG": np.ones((1, 54))})
+    s2 = stats.summarise({"_block_ids": cat_ids, "DDPG": np.ones((1, 54))})
     assert list(s2["splits"]) == ["train", "test"]
 
 
@@ -262,13 +262,13 @@ def test_ablation_reports_the_novel_split(tmp_path):
     rng = np.random.default_rng(3)
     r = {"_block_ids": ids, **{v: rng.integers(0, 2, (1, len(ids))).astype(float)
                                 for v in ablate.VARIANTS}}
-    s = evaluate.summarise(r, objects=objs)
+    s = stats.summarise(r, objects=objs)
     meta = {"run": "x", "seeds": 1, "episodes": 2, "card": "cpu", "commit": "c",
             "eval_config": {"search": {"iterations": 3}}}
-    md = ablate.markdown(s, meta)
+    md = report.ablation_markdown(s, meta)
     assert "| Variant | Train | Test | Novel |" in md
-    rates = ablate.per_block_rates(r, objs)
+    rates = stats.per_block_rates(r, objs)
     assert set(rates["CE"]) == set(objs.ids)
     assert rates["CE"][25] == pytest.approx(r["CE"][0, ids == 25].mean())
-    ablate.plot(rates, "novel", tmp_path / "novel.png", "novel", objs)
+    figures.ablation_bars(rates, "novel", tmp_path / "novel.png", "novel", objs)
     assert (tmp_path / "novel.png").stat().st_size > 1000

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from wce_mjx import stats
 from wce_mjx.lab import probe
 
 
@@ -18,10 +19,10 @@ def test_roc_auc_matches_pairwise_count_with_ties():
     rng = np.random.default_rng(0)
     score = rng.integers(0, 5, 200).astype(float)  # many ties
     label = (rng.random(200) < 0.3).astype(float)
-    assert probe.roc_auc(score, label) == pytest.approx(_auc_pairs(score, label), abs=1e-12)
-    assert probe.roc_auc(label, label) == 1.0
-    assert probe.roc_auc(-label, label) == 0.0
-    assert np.isnan(probe.roc_auc(score, np.zeros(200)))
+    assert stats.roc_auc(score, label) == pytest.approx(_auc_pairs(score, label), abs=1e-12)
+    assert stats.roc_auc(label, label) == 1.0
+    assert stats.roc_auc(-label, label) == 0.0
+    assert np.isnan(stats.roc_auc(score, np.zeros(200)))
 
 
 def test_critic_scores_log_losses():

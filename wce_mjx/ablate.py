@@ -14,64 +14,10 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
-from wce_mjx import blocks, cli, evaluate, runs
+from wce_mjx import cli, evaluate, figures, report, runs, stats
 
 VARIANTS = ("DDPG-WCE", "CE", "w/o actor_init", "w/o weighted_statistic", "w/o record_best")
-LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}
-
-
-def per_block_rates(rewards: dict[str, np.ndarray], objects: blocks.ObjectSet | None = None
-                    ) -> dict[str, dict[int, float]]:
-    """{variant: {block id: success rate over all seeds and episodes}} (default: catalog)."""
-    ids = rewards["_block_ids"]
-    objs = (objects or blocks.load()).blocks
-    return {v: {b.id: float(rewards[v][:, ids == b.id].mean()) for b in objs}
-            for v in rewards if not v.startswith("_")}
-
-
-def plot(rates: dict[str, dict[int, float]], split: str, path: Path, title: str,
-         objects: blocks.ObjectSet | None = None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    objects = objects or blocks.load()
-    ids = objects.split_ids(split)
-    variants = list(rates)
-    width = 0.8 / len(variants)
-    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(ids) + 2), 3.6))
-    x = np.arange(len(ids))
-    for i, v in enumerate(variants):
-        ax.bar(x + (i - (len(variants) - 1) / 2) * width, [100 * rates[v][b] for b in ids],
-               width, label=LABELS.get(v, v))
-    ax.set_xticks(x, [f"block_{b}\n{objects.block(b).name}" for b in ids], fontsize=8)
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(0, 105)
-    ax.set_title(title)
-    ax.legend(fontsize=7, ncol=len(variants), loc="upper center", bbox_to_anchor=(0.5, -0.25))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
-    r = meta["eval_config"]["search"]["iterations"]
-    lines = [f"# Ablation of WCE ({meta['run']}): R = {r}",
-             "", f"{meta['seeds']} seed(s), {meta['episodes']} episodes per block; card: "
-             f"{meta['card']}; commit: {meta['commit']}.", "", *evaluate.unfinished_note(meta),
-             "| Variant | " + " | ".join(s.capitalize() for s in summary["splits"]) + " |",
-             "|---|" + "---|" * len(summary["splits"])]
-    for v in VARIANTS:
-        if v in summary["splits"]["train"]:
-            cells = [f"{100 * s[v]['seed_mean']:.2f} +- {100 * s[v]['ci95']:.2f}%"
-                     for s in summary["splits"].values()]
-            lines.append(f"| {LABELS.get(v, v)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,13 +31,13 @@ def main(argv: list[str] | None = None) -> int:
     args, cfg, (env, nets, params, run_dir) = parsed
     t0 = time.time()
     rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS, devices=args.devices)
-    summary = evaluate.summarise(rewards, objects=env.objects)
+    summary = stats.summarise(rewards, objects=env.objects)
     seeds = int(rewards[VARIANTS[0]].shape[0])
-    meta = evaluate.meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
+    meta = report.meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
     out_dir = Path(args.out) if args.out else runs.RESULTS / run_dir.name
-    md = markdown(summary, meta)
-    evaluate.write_results(out_dir, "ablation", summary, meta, md, rewards)
-    rates = per_block_rates(rewards, env.objects)
+    md = report.ablation_markdown(summary, meta)
+    report.write_results(out_dir, "ablation", summary, meta, md, rewards)
+    rates = stats.per_block_rates(rewards, env.objects)
     r = cfg.search.iterations
     figs = [("train", "fig4_ablation_train.png", "Fig. 4: success on training blocks"),
             ("test", "fig5_ablation_test.png", "Fig. 5: success on testing blocks"),
@@ -99,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     written = []
     for split, name, title in figs:
         if split in summary["splits"]:
-            plot(rates, split, out_dir / name, f"{title} (R = {r})", env.objects)
+            figures.ablation_bars(rates, split, out_dir / name, f"{title} (R = {r})",
+                                  env.objects)
             written.append(name)
     print(md)
     print(f"wrote {out_dir}/ablation.md, ablation.json, ablation_per_block.csv, "

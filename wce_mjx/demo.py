@@ -30,17 +30,8 @@ from wce_mjx.runs import RESULTS
 OUT = RESULTS / "demo"
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
-    plt = _plt()
+    plt = figures.pyplot()
     out.mkdir(parents=True, exist_ok=True)
     env = E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=image_size), objects=objects))
     objs = env.objects.blocks

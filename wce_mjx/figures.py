@@ -1,27 +1,35 @@
-"""`python -m wce_mjx.figures` (also run by `make eval`): Figs. 1 and 2 and training curves.
+"""`python -m wce_mjx.figures` (also run by `make eval`, `make figures`): the paper's figures.
 
 - Fig. 1: the critic's Q over the gripper's (x, y) at the best yaw, for one test state,
   beside the state's RGB and depth images (`fig1_q_map.png`).
 - Fig. 2: one CE and one WCE iteration on a step-shaped 2-D Q with the optimum at (0.5, 0.5)
-  from the initial mean (0.3, 0.3), M = 6, T = 0.2 (`fig2_ce_vs_wce.png`); needs no run.
+  from the initial mean (0.3, 0.3), M = 6, T = 0.2 (`fig2_ce_vs_wce.png`; the toy critic
+  `fig2_q`, the searches `fig2_toy`); needs no run.
+- Figs. 4, 5: the ablation's success per block (`ablation_bars`, drawn by `wce_mjx.ablate`).
 - Training curves from the run's metrics.jsonl (`training_curves.png`).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate, runs, search
+from wce_mjx import blocks, cli, evaluate, report, runs, search
+from wce_mjx.config import SearchConfig
 
 
-def _plt():
+def pyplot() -> Any:
+    """matplotlib.pyplot drawing to files (the Agg backend: no display needed); imported on
+    first use, so modules that only may draw load no matplotlib."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,10 +57,60 @@ def q_map(nets: Any, critic: Any, obs: jax.Array, grid: int = 64, yaws: int = 16
     return q.max(-1), np.asarray(ws)[q.argmax(-1)]
 
 
+FIG2_OPTIMUM = (0.5, 0.5)
+FIG2_RADIUS = 0.1  # radius of the disc where Q ~ 1
+FIG2_INIT_MEAN = (0.3, 0.3)
+FIG2_CONFIG = SearchConfig(iterations=1, population=64, elites=6, init_var=0.09,
+                           temperature=0.2, actor_init=True, record_best=False)
+
+
+def fig2_q(a: jax.Array) -> jax.Array:
+    """The Fig. 2 toy critic on [-1, 1]^2: f32[..., 2] -> f32[...], a near-step function.
+
+    Inside the disc of radius FIG2_RADIUS around FIG2_OPTIMUM: 0.99 .. 1.0 (1 at the
+    optimum); elsewhere tiny deterministic "noise" in [1e-5, 1e-3] (a hash of a), like an
+    imperfect critic's near-zero predictions (paper: 1e-3 or 1e-5).
+    """
+    a = jnp.asarray(a, jnp.float32)
+    r2 = jnp.sum(jnp.square(a - jnp.asarray(FIG2_OPTIMUM, jnp.float32)), axis=-1)
+    u = jnp.sin(a[..., 0] * 12.9898 + a[..., 1] * 78.233) * 43758.5453
+    u = u - jnp.floor(u)  # pseudo-random in [0, 1)
+    low = jnp.power(10.0, -5.0 + 2.0 * u)
+    high = 1.0 - 0.01 * r2 / FIG2_RADIUS**2
+    return jnp.where(r2 <= FIG2_RADIUS**2, high, low).astype(jnp.float32)
+
+
+def fig2_toy(key: chex.PRNGKey, config: SearchConfig = FIG2_CONFIG) -> dict[str, np.ndarray]:
+    """One CE and one WCE iteration on `fig2_q` from FIG2_INIT_MEAN, same samples (Fig. 2);
+    `search.search_trace` checks the key and the config.
+
+    Returns numpy arrays: samples [N, 2], sample_q [N], init_mean [2], elites [M, 2],
+    elite_q [M], ce_mean [2], wce_mean [2], ce_weights [M], wce_weights [M], optimum [2],
+    radius []. Elites are the same for both (selection does not depend on the weights).
+    """
+    return {k: np.asarray(v) for k, v in _fig2_jit(key, config=config).items()}
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _fig2_jit(key: chex.PRNGKey, *, config: SearchConfig) -> dict[str, jax.Array]:
+    init = jnp.asarray(FIG2_INIT_MEAN, jnp.float32)
+    ce = search.search_trace(fig2_q, init, key,
+                             dataclasses.replace(config, iterations=1, weighted=False))
+    wce = search.search_trace(fig2_q, init, key,
+                              dataclasses.replace(config, iterations=1, weighted=True))
+    idx = ce["elite_idx"][0]
+    out = dict(samples=ce["candidates"][0, 1:], sample_q=ce["q"][0, 1:], init_mean=init,
+               elites=ce["candidates"][0, idx], elite_q=ce["q"][0, idx],
+               ce_mean=ce["mean"][0], wce_mean=wce["mean"][0], ce_weights=ce["weights"][0],
+               wce_weights=wce["weights"][0], optimum=jnp.asarray(FIG2_OPTIMUM, jnp.float32),
+               radius=jnp.float32(FIG2_RADIUS))
+    return out
+
+
 def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TEST_IDS[0],
          seed: int = 0) -> dict[str, Any]:
     """Fig. 1 for one placement of `block_id` (a test block by default)."""
-    plt = _plt()
+    plt = pyplot()
     state = env.reset(jax.random.PRNGKey(seed), block_id)
     obs = env.observe(state)
     qmax, _ = q_map(nets, critic, obs)
@@ -81,10 +139,10 @@ def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TE
 
 def fig2(path: Path, seed: int = 0) -> dict[str, Any]:
     """Fig. 2: CE vs WCE means after one iteration on the toy step Q."""
-    plt = _plt()
-    d = search.fig2_toy(jax.random.PRNGKey(seed))
+    plt = pyplot()
+    d = fig2_toy(jax.random.PRNGKey(seed))
     g = np.linspace(-1, 1, 200)
-    qq = np.asarray(search.fig2_q(jnp.stack(np.meshgrid(g, g), -1)))
+    qq = np.asarray(fig2_q(jnp.stack(np.meshgrid(g, g), -1)))
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.contourf(g, g, qq, levels=[0, 0.5, 1.01], colors=["#f4f4f4", "#cde6cd"])
     ax.scatter(*d["samples"].T, marker="*", s=25, c="0.45", label="samples")
@@ -107,9 +165,33 @@ def fig2(path: Path, seed: int = 0) -> dict[str, Any]:
             "wce_dist": float(np.linalg.norm(d["wce_mean"] - opt))}
 
 
+def ablation_bars(rates: dict[str, dict[int, float]], split: str, path: Path, title: str,
+                  objects: blocks.ObjectSet | None = None) -> None:
+    """Figs. 4, 5: success rate per block of `split` (bars), one bar per variant of `rates`
+    ({variant: {block id: rate}}, `stats.per_block_rates`) -> PNG."""
+    plt = pyplot()
+    objects = objects or blocks.load()
+    ids = objects.split_ids(split)
+    variants = list(rates)
+    width = 0.8 / len(variants)
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(ids) + 2), 3.6))
+    x = np.arange(len(ids))
+    for i, v in enumerate(variants):
+        ax.bar(x + (i - (len(variants) - 1) / 2) * width, [100 * rates[v][b] for b in ids],
+               width, label=report.ABLATION_LABELS.get(v, v))
+    ax.set_xticks(x, [f"block_{b}\n{objects.block(b).name}" for b in ids], fontsize=8)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=len(variants), loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def training_curves(run_dir: Path, path: Path) -> list[str]:
     """Per-seed curves of every logged metric -> PNG; returns the metrics drawn."""
-    plt = _plt()
+    plt = pyplot()
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x]
     panels = [("ddpg", "critic_loss"), ("ddpg", "actor_loss"), ("ddpg", "q_mean"),
               ("ddpg", "explore_reward"), ("ddpg", "eps"), ("ddpg", "sigma"), ("ddpg", "beta"),

@@ -43,7 +43,6 @@ Entry points:
 - `search_critic_naive(...)`: the whole critic (trunk included) on every sample, in chunks of
   states; the reference and the benchmark's baseline.
 - `search_trace(...)`: every intermediate of one search (figures, tests).
-- `fig2_q`, `fig2_toy(key)`: the paper's Fig. 2 toy (step-shaped Q, one CE and one WCE step).
 
 `search` and `search_batch` are pure traceable functions: call them under `jax.jit`.
 All validation (config values, shapes) happens in Python before any tracing.
@@ -59,7 +58,6 @@ from typing import Any, NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from wce_mjx.config import SearchConfig
 from wce_mjx.networks import Networks, Params
@@ -392,56 +390,3 @@ def search_critic_naive(networks: Networks, critic_params: Params, obs: jax.Arra
         raise ValueError(f"chunk: must be a positive int, got {chunk!r}")
     return _search_critic_naive_jit(critic_params, obs, init_mean, key, networks=networks,
                                     config=config, chunk=min(chunk, int(jnp.shape(obs)[0])))
-
-
-# ----------------------------------------------------------------------------- Fig. 2 toy
-
-FIG2_OPTIMUM = (0.5, 0.5)
-FIG2_RADIUS = 0.1  # radius of the disc where Q ~ 1
-FIG2_INIT_MEAN = (0.3, 0.3)
-FIG2_CONFIG = SearchConfig(iterations=1, population=64, elites=6, init_var=0.09,
-                           temperature=0.2, actor_init=True, record_best=False)
-
-
-def fig2_q(a: jax.Array) -> jax.Array:
-    """The Fig. 2 toy critic on [-1, 1]^2: f32[..., 2] -> f32[...], a near-step function.
-
-    Inside the disc of radius FIG2_RADIUS around FIG2_OPTIMUM: 0.99 .. 1.0 (1 at the
-    optimum); elsewhere tiny deterministic "noise" in [1e-5, 1e-3] (a hash of a), like an
-    imperfect critic's near-zero predictions (paper: 1e-3 or 1e-5).
-    """
-    a = jnp.asarray(a, jnp.float32)
-    r2 = jnp.sum(jnp.square(a - jnp.asarray(FIG2_OPTIMUM, jnp.float32)), axis=-1)
-    u = jnp.sin(a[..., 0] * 12.9898 + a[..., 1] * 78.233) * 43758.5453
-    u = u - jnp.floor(u)  # pseudo-random in [0, 1)
-    low = jnp.power(10.0, -5.0 + 2.0 * u)
-    high = 1.0 - 0.01 * r2 / FIG2_RADIUS**2
-    return jnp.where(r2 <= FIG2_RADIUS**2, high, low).astype(jnp.float32)
-
-
-def fig2_toy(key: chex.PRNGKey, config: SearchConfig = FIG2_CONFIG) -> dict[str, np.ndarray]:
-    """One CE and one WCE iteration on `fig2_q` from FIG2_INIT_MEAN, same samples (Fig. 2).
-
-    Returns numpy arrays: samples [N, 2], sample_q [N], init_mean [2], elites [M, 2],
-    elite_q [M], ce_mean [2], wce_mean [2], ce_weights [M], wce_weights [M], optimum [2],
-    radius []. Elites are the same for both (selection does not depend on the weights).
-    """
-    _check_config(config)
-    _check_key(key)
-    return {k: np.asarray(v) for k, v in _fig2_jit(key, config=config).items()}
-
-
-@functools.partial(jax.jit, static_argnames=("config",))
-def _fig2_jit(key: chex.PRNGKey, *, config: SearchConfig) -> dict[str, jax.Array]:
-    init = jnp.asarray(FIG2_INIT_MEAN, jnp.float32)
-    ce = search_trace(fig2_q, init, key, dataclasses.replace(config, iterations=1,
-                                                            weighted=False))
-    wce = search_trace(fig2_q, init, key, dataclasses.replace(config, iterations=1,
-                                                             weighted=True))
-    idx = ce["elite_idx"][0]
-    out = dict(samples=ce["candidates"][0, 1:], sample_q=ce["q"][0, 1:], init_mean=init,
-               elites=ce["candidates"][0, idx], elite_q=ce["q"][0, idx],
-               ce_mean=ce["mean"][0], wce_mean=wce["mean"][0], ce_weights=ce["weights"][0],
-               wce_weights=wce["weights"][0], optimum=jnp.asarray(FIG2_OPTIMUM, jnp.float32),
-               radius=jnp.float32(FIG2_RADIUS))
-    return out

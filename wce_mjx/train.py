@@ -3,7 +3,7 @@
 `build` turns a TrainConfig into compiled, seed-vmapped phases; `run_phase` is the host loop
 (progress bar, logs, checkpoints, Ctrl-C, time limit); `train` runs every phase in a run folder
 (`wce_mjx.runs` says what it holds). Evaluation during training is a callback, `progress_fn`
-(by default `wce_mjx.rollout.progress_evaluator`), not part of the training program.
+(by default `wce_mjx.evaluator.progress_evaluator`), not part of the training program.
 
 The host loop only draws the progress bar, logs and saves: each chunk of `chunk` iterations is
 one compiled call (`jit(vmap(lax.scan(...)))` over seeds). A resumed run continues from the
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from wce_mjx import checkpoints, cli, ddpg, params, rollout, sharding, sl
+from wce_mjx import checkpoints, cli, ddpg, evaluator, params, sharding, sl
 from wce_mjx.config import (
     CameraConfig,
     ConfigError,
@@ -287,7 +287,7 @@ def progress_of(cfg: TrainConfig, progress_fn: ProgressFn) -> Callable[[Any], di
 
 def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
           devices: int | None = None, time_limit_s: float | None = None,
-          progress_fn: ProgressFn | None = rollout.progress_evaluator) -> dict:
+          progress_fn: ProgressFn | None = evaluator.progress_evaluator) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
 
     cfg: a validated TrainConfig (`TrainConfig.validate`; the command line and

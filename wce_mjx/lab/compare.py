@@ -7,9 +7,9 @@ says. The first run is the reference (the paper's mode `off`) unless `--referenc
 another. Writes into --out:
 
 - modes.md / modes.json: per run and approach, train and test success: the mean over seeds,
-  the paper's 95% interval (`evaluate.ci95`, n = episodes of the split for one seed) and
+  the paper's 95% interval (`stats.ci95`, n = episodes of the split for one seed) and
   [min, max] over seeds. Paired against the reference run's DDPG-WCE (same placement, same
-  seed index): the exact McNemar test (`evaluate.mcnemar_exact`) of each run's DDPG-WCE and
+  seed index): the exact McNemar test (`stats.mcnemar_exact`) of each run's DDPG-WCE and
   DDPG, and the difference in success rate with a 95% normal (Wald) interval on the
   per-episode paired differences d = run - reference in {-1, 0, 1}, pooled over all seeds'
   episodes: mean(d) +- 1.96 sd(d) / sqrt(n). It measures placement-to-placement noise for
@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import cli, evaluate, rollout, runs
+from wce_mjx import cli, figures, report, runs, stats
 
 RUNS = runs.RUNS
 PAIRED = ("DDPG-WCE", "DDPG")  # approaches of each run tested against the reference's WCE
@@ -119,14 +119,14 @@ def rates(outcomes: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
     """Mean over seeds, the paper's interval and the seed spread of outcomes [S, E][:, mask]."""
     per_seed = outcomes[:, mask].mean(axis=1)
     p = float(per_seed.mean())
-    return {"seed_mean": p, "ci95": evaluate.ci95(p, int(mask.sum())),
+    return {"seed_mean": p, "ci95": stats.ci95(p, int(mask.sum())),
             "seed_min": float(per_seed.min()), "seed_max": float(per_seed.max()),
             "per_seed": [float(x) for x in per_seed]}
 
 
 def paired(run: np.ndarray, ref: np.ndarray) -> dict[str, Any]:
     """Run vs reference outcomes [S, n] (same placements): McNemar and the rate difference."""
-    t = evaluate.mcnemar_exact(run, ref)
+    t = stats.mcnemar_exact(run, ref)
     d = np.asarray(run, float) - np.asarray(ref, float)
     n = d.size
     mean = float(d.mean())
@@ -153,10 +153,10 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "seeds": r["meta"].get("seeds"), "trained": r["meta"].get("trained", {}),
             "search_in_training": _train_field(r, "search_in_training"),
             "distill_weight": _train_field(r, "distill_weight"),
-            "splits": {s: {a: rates(r["outcomes"][a], rollout.split_mask(ids, s))
+            "splits": {s: {a: rates(r["outcomes"][a], stats.split_mask(ids, s))
                            for a in names} for s in ("train", "test")}}
         for split in ("train", "test"):
-            m = rollout.split_mask(ids, split)
+            m = stats.split_mask(ids, split)
             base = ref["outcomes"]["DDPG-WCE"][:, m]
             out["paired"][split][r["label"]] = {
                 a: paired(r["outcomes"][a][:, m], base) for a in PAIRED
@@ -177,7 +177,7 @@ def modes_markdown(m: dict[str, Any]) -> str:
              f"1.96 sqrt(p(1-p)/n) (n = episodes of the split for one seed); [min, max] over "
              f"seeds.", ""]
     for label, r in m["runs"].items():
-        note = evaluate.unfinished_note({"trained": r["trained"]})
+        note = report.unfinished_note({"trained": r["trained"]})
         if note:
             lines += [f"{label}: {note[0]}", ""]
     lines += ["| Run | Mode | Approach | Seeds | Train | Test |", "|---|---|---|---|---|---|"]
@@ -240,9 +240,7 @@ def write_curves(rows: list[dict[str, Any]], out: Path) -> None:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
-    from wce_mjx.figures import _plt
-
-    plt = _plt()
+    plt = figures.pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for ax, (key, title) in zip(axes, CURVE_KEYS, strict=True):
         for mode in dict.fromkeys(r["mode"] for r in rows):

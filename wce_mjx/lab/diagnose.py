@@ -29,9 +29,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate, rollout, runs
+from wce_mjx import blocks, cli, evaluate, evaluator, runs
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.ddpg import saturated_share
+from wce_mjx.report import meta_for, unfinished_note
 
 
 def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: jax.Array,
@@ -80,12 +81,12 @@ def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
     from wce_mjx.env import GraspTask
     from wce_mjx.lab import probe
 
-    data = rollout.uniform_grasps(GraspTask(env), key, n, min(batch, n))
+    data = evaluator.uniform_grasps(GraspTask(env), key, n, min(batch, n))
     q_of = jax.jit(lambda p, obs, a: probe.critic_q(nets, p, obs, a))
     base = float(data["reward"].mean())
     out = []
     for s in range(jax.tree_util.tree_leaves(critics)[0].shape[0]):
-        q = probe.predict(q_of, rollout.seed_params(critics, s), data)
+        q = probe.predict(q_of, evaluator.seed_params(critics, s), data)
         out.append({**probe.critic_scores(q, data["reward"], base),
                     "successes": int(data["reward"].sum())})
     return out
@@ -97,7 +98,7 @@ def markdown(report: dict[str, Any]) -> str:
              f"{m['states']} placements of the training blocks, {m['samples']} uniform actions "
              f"per state; diagnosed on {m.get('card', '?')} at commit {m.get('commit', '?')} "
              f"(where the run trained: its provenance).", "",
-             *evaluate.unfinished_note(m),
+             *unfinished_note(m),
              "| seed | actor saturated | actor mean action | Q(actor) | Q uniform mean / max | "
              "COM dist: actor / best uniform / uniform (m) |", "|---|---|---|---|---|---|"]
     for s, r in enumerate(report["seeds"]):
@@ -164,19 +165,19 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     t0 = time.time()
     ecfg = EvalConfig(episodes=args.episodes)
-    episodes = rollout.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+    episodes = evaluator.make_episodes(env, ecfg, blocks.TRAIN_IDS)
     com = episodes.states.pose[:, :2]
     key = jax.random.PRNGKey(args.seed)
     report_fn = jax.jit(lambda actor, critic: networks_report(
         nets, actor, critic, episodes.obs, com, env.config.workspace_half, key, args.samples))
     seeds = []
     for s in range(jax.tree_util.tree_leaves(params["actor"])[0].shape[0]):
-        seeds.append(jax.device_get(report_fn(rollout.seed_params(params["actor"], s),
-                                              rollout.seed_params(params["critic"], s))))
+        seeds.append(jax.device_get(report_fn(evaluator.seed_params(params["actor"], s),
+                                              evaluator.seed_params(params["critic"], s))))
     seeds = [{k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in r.items()}
              for r in seeds]
     report: dict[str, Any] = {
-        "meta": {**evaluate.meta_for(run_dir, ecfg, len(seeds), 0.0, params.get("trained")),
+        "meta": {**meta_for(run_dir, ecfg, len(seeds), 0.0, params.get("trained")),
                  "states": int(len(episodes.block_ids)), "samples": args.samples,
                  "random_grasps": args.random_grasps},
         "seeds": seeds}

@@ -27,7 +27,8 @@ import optax
 
 from wce_mjx import cli
 from wce_mjx.config import ConfigError, EnvConfig, NetworkConfig
-from wce_mjx.rollout import roc_auc, uniform_grasps
+from wce_mjx.evaluator import uniform_grasps
+from wce_mjx.stats import roc_auc
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,7 +46,7 @@ class ProbeConfig:
     # minibatches, the data as it comes; 0.5 = half successes): does the critic fail for want
     # of positives? (Unlike the replay's `positive_share`, no prioritized replay here.)
     success_share: float = 0.0
-    # worlds simulated at once (on a CPU at most rollout.CPU_GRASP_BATCH: larger batches hung)
+    # worlds simulated at once (on a CPU at most evaluator.CPU_GRASP_BATCH: larger batches hung)
     collect_batch: int = 2_048
     seed: int = 0
     env: EnvConfig = EnvConfig()

@@ -1,11 +1,12 @@
-"""Episodes and the evaluator: what every approach does on a fixed set of block placements.
+"""The evaluator: what every approach does on a fixed set of block placements.
 
 `make_episodes` draws the placements (one key for the whole set: every approach, seed and run
 evaluated with the same EvalConfig sees the same ones), `Evaluator` turns an approach (SL, DDPG,
 or a search over the critic) into actions [S, E, 3] for every seed and grasps with them.
 `progress_evaluator` is the callback training calls every `eval_every` iterations
-(`wce_mjx.train.train(progress_fn=...)`); `uniform_grasps` and `roc_auc` measure a critic on
-grasps nobody steered it towards. Table I and its statistics are `wce_mjx.evaluate`.
+(`wce_mjx.train.train(progress_fn=...)`); `uniform_grasps` draws grasps nobody steered the
+critic towards (scored with `stats.roc_auc`). Table I is `wce_mjx.evaluate`, its statistics
+`wce_mjx.stats`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, search, sharding
+from wce_mjx import search, sharding, stats
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig, TrainConfig
 from wce_mjx.env import GraspEnv, GraspTask
 from wce_mjx.networks import Networks
@@ -91,17 +92,6 @@ def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> A
         out = fn(*part)
         outs.append(jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], out))
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
-
-
-def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
-    """Area under the ROC curve (ties count half); nan when one class is absent."""
-    score, label = np.asarray(score, np.float64), np.asarray(label) > 0.5
-    pos, neg = int(label.sum()), int((~label).sum())
-    if pos == 0 or neg == 0:
-        return float("nan")
-    _, tie, count = np.unique(score, return_inverse=True, return_counts=True)
-    ranks = (np.cumsum(count) - (count - 1) / 2)[tie]  # 1-based ranks, averaged over ties
-    return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
 CPU_GRASP_BATCH = 256
@@ -182,12 +172,6 @@ class Evaluator:
         return np.asarray(reward).reshape(s, e)
 
 
-def split_mask(block_ids: np.ndarray, split: str,
-               objects: blocks.ObjectSet | None = None) -> np.ndarray:
-    """Which entries of block_ids [E] are objects of `split` in `objects` (the catalog)."""
-    return np.isin(block_ids, (objects or blocks.load()).split_ids(split))
-
-
 # ----------------------------------------------------------------------------- during training
 
 
@@ -217,7 +201,7 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
                     GraspTask(env), jax.random.PRNGKey(PROGRESS_AUC_SEED), cfg.eval_auc_grasps,
                     min(cfg.eval_auc_grasps, 1024))
         episodes = cache["episodes"]
-        test = split_mask(episodes.block_ids, "test", env.objects)
+        test = stats.split_mask(episodes.block_ids, "test", env.objects)
         ev.params = {"actor": state.agent.actor, "critic": state.agent.critic}
         out = {}
         for name, a in (("actor", "DDPG"), ("wce", "DDPG-WCE")):
@@ -228,7 +212,7 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
             g = cache["grasps"]
             q = chunked(lambda o, a: q_of(state.agent.critic, o, a).T,
                                  len(g["reward"]), 256, g["obs"], g["action"])  # [n, S]
-            out["critic_auc"] = np.array([roc_auc(qs, g["reward"])
+            out["critic_auc"] = np.array([stats.roc_auc(qs, g["reward"])
                                           for qs in np.asarray(q).T])
         return out
 

@@ -1,0 +1,117 @@
+"""Result files of an evaluation: Table I (beside the paper's) and the ablation as markdown,
+every statistic as JSON, one CSV row per block, approach and seed, and every episode's
+outcome (`{name}_outcomes.npz`, for pairing runs: `wce_mjx.lab.compare`), each stamped with
+its provenance (`meta_for`: run, episodes, seeds, card, commit, date).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wce_mjx import cli, runs, stats
+from wce_mjx.config import EvalConfig
+
+PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
+    "SL": (97.71, 1.11, 40.18, 2.90),
+    "DDPG": (94.71, 1.66, 57.00, 2.93),
+    "CE": (79.00, 3.02, 53.09, 2.95),
+    "DDPG-CE": (97.00, 1.26, 60.73, 2.89),
+    "DDPG-WCE": (97.57, 1.14, 62.91, 2.85),
+}
+FEW_EPISODES = 20  # below this many episodes per block, Table I says it is a smoke test
+ABLATION_LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}  # the ablation's names where they differ
+
+
+def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,
+             trained: dict[str, list[int]] | None = None) -> dict[str, Any]:
+    """Provenance of an evaluation; `trained`: {phase: [iteration reached, iterations]}."""
+    return {"run": run_dir.name, "episodes": cfg.episodes, "seeds": seeds, "wall_s": wall_s,
+            "trained": trained or {}, "eval_config": cli.to_dict(cfg), **runs.provenance()}
+
+
+def unfinished_note(meta: dict[str, Any]) -> list[str]:
+    """A warning line for tables of a run whose phases did not reach their iterations."""
+    short = [f"{p} at iteration {a} of {b}" for p, (a, b) in meta.get("trained", {}).items()
+             if a < b]
+    return [f"**Unfinished run**: {', '.join(short)}.", ""] if short else []
+
+
+def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
+    """Table I as markdown: ours beside the paper's, per split, with the paired tests
+    (`summary` from `stats.summarise`, `meta` from `meta_for`)."""
+    lines = [f"# Table I: success rates ({meta.get('run', '')})", "",
+             f"{meta.get('seeds', '?')} seed(s), {meta.get('episodes', '?')} episodes per block "
+             f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}.",
+             "Ours: mean over seeds +- the paper's 95% interval 1.96 sqrt(p(1-p)/n) (n = episodes "
+             "of the split for one seed); [min, max] over seeds. Paired: exact McNemar test of "
+             "DDPG-WCE against the approach, all seeds' episodes.", "", *unfinished_note(meta),
+             "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
+             "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
+    novel = summary["splits"].get("novel")
+    if novel:  # a set with novel objects: their own column and pairing, after the paper's
+        lines[-2] += " Novel (ours) | Novel paired vs DDPG-WCE |"
+        lines[-1] += "---|---|"
+    episodes = meta.get("episodes")
+    if isinstance(episodes, int) and episodes < FEW_EPISODES:
+        lines[3:3] = [f"**{episodes} episodes per block: a smoke test, not a result.** One "
+                      f"block's 95% interval at 50% success is +-"
+                      f"{100 * stats.ci95(0.5, episodes):.0f} points; compare with the paper only "
+                      f"at its 100 episodes per block.", ""]
+    tr, te = summary["splits"]["train"], summary["splits"]["test"]
+    fewer = {a: r["seeds"] for a, r in tr.items() if r["seeds"] != meta.get("seeds", r["seeds"])}
+    if fewer:
+        lines.insert(4, "Seeds per approach where fewer: " + ", ".join(
+            f"{a} {n} (paired over those)" for a, n in fewer.items()) + ".")
+    for a in tr:
+        def cell(r):
+            return (f"{100 * r['seed_mean']:.2f} +- {100 * r['ci95']:.2f}% "
+                    f"[{100 * r['seed_min']:.1f}, {100 * r['seed_max']:.1f}]")
+        paper = PAPER_TABLE1.get(a)
+        pp = (f"{paper[0]:.2f} +- {paper[1]:.2f}%", f"{paper[2]:.2f} +- {paper[3]:.2f}%") \
+            if paper else ("", "")
+        pt = te[a].get("paired_vs_DDPG-WCE")
+        ptxt = (f"WCE-only {pt['b_only']}, {a}-only {pt['a_only']}, p = {pt['p_value']:.3g}"
+                if pt else "")
+        row = f"| {a} | {cell(tr[a])} | {cell(te[a])} | {pp[0]} | {pp[1]} | {ptxt} |"
+        if novel:
+            pn = novel[a].get("paired_vs_DDPG-WCE")
+            row += (f" {cell(novel[a])} | " + (f"WCE-only {pn['b_only']}, {a}-only "
+                                                f"{pn['a_only']}, p = {pn['p_value']:.3g}"
+                                                if pn else "") + " |")
+        lines.append(row)
+    return "\n".join(lines) + "\n"
+
+
+def ablation_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
+    """The ablation (Figs. 4, 5) as a markdown table: one row per variant of `summary`, in
+    its order, one column per split."""
+    r = meta["eval_config"]["search"]["iterations"]
+    lines = [f"# Ablation of WCE ({meta['run']}): R = {r}",
+             "", f"{meta['seeds']} seed(s), {meta['episodes']} episodes per block; card: "
+             f"{meta['card']}; commit: {meta['commit']}.", "", *unfinished_note(meta),
+             "| Variant | " + " | ".join(s.capitalize() for s in summary["splits"]) + " |",
+             "|---|" + "---|" * len(summary["splits"])]
+    for v in summary["splits"]["train"]:
+        cells = [f"{100 * s[v]['seed_mean']:.2f} +- {100 * s[v]['ci95']:.2f}%"
+                 for s in summary["splits"].values()]
+        lines.append(f"| {ABLATION_LABELS.get(v, v)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[str, Any],
+                  markdown: str, rewards: dict[str, np.ndarray] | None = None) -> None:
+    """`{name}.json`, `.md`, `_per_block.csv` and, given the rewards, `{name}_outcomes.npz`."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if rewards is not None:
+        runs.save_outcomes(out_dir / f"{name}_outcomes.npz", rewards)
+    (out_dir / f"{name}.json").write_text(json.dumps({"meta": meta, **summary}, indent=2))
+    (out_dir / f"{name}.md").write_text(markdown)
+    with (out_dir / f"{name}_per_block.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(summary["per_block"][0]))
+        w.writeheader()
+        w.writerows(summary["per_block"])
