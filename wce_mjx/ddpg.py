@@ -362,7 +362,7 @@ class Trainer:
                            actor_opt=self.actor_tx.init(actor),
                            critic_opt=self.critic_tx.init(critic))
         carry = self.task.reset(k_reset, cfg.num_envs)
-        example = self._example_transition(carry)
+        example = self.example_transition(carry)
         state = TrainState(agent=agent, replay=replay_lib.init(example, cfg.buffer_size),
                            carry=carry, key=key, iteration=jnp.zeros((), jnp.int32))
 
@@ -383,8 +383,9 @@ class Trainer:
             state = state.replace(carry=carry, replay=replay_lib.add(state.replay, tr))
         return state
 
-    def _example_transition(self, carry: Any) -> Transition:
-        """Shapes/dtypes of one transition, without running the task."""
+    def example_transition(self, carry: Any) -> Transition:
+        """A transition of zeros with the shapes and dtypes the task gives the worlds `carry`
+        (the replay's layout), by abstract evaluation: the task does not run."""
         def one(c):
             obs = self.task.observe(c)
             a = jnp.zeros((obs.shape[0], self.task.action_dim), jnp.float32)

@@ -121,7 +121,9 @@ def _action_dim(init_mean: Any, ndim: int, name: str = "init_mean") -> int:
 # ----------------------------------------------------------------------------- the algorithm
 
 
-class _Carry(NamedTuple):
+class Carry(NamedTuple):
+    """The state of one state's search between iterations."""
+
     mean: jax.Array  # f32[d]
     var: jax.Array  # f32[d]
     best_action: jax.Array  # f32[d]
@@ -148,17 +150,22 @@ def elite_weights(q_elite: jax.Array, config: SearchConfig) -> jax.Array:
     return jax.nn.softmax(z, axis=-1)
 
 
-def _initial(init_mean: jax.Array, config: SearchConfig) -> _Carry:
+def initial(init_mean: jax.Array, config: SearchConfig) -> Carry:
+    """The search before its first iteration (Algorithm 1, line 1) for one state: the mean
+    (init_mean f32[d] clipped to the box, or 0 without actor_init), sigma^2 = init_var, the
+    mean as the best action so far with Q -inf."""
     d = init_mean.shape[-1]
     mean = (jnp.clip(init_mean.astype(jnp.float32), -1.0, 1.0) if config.actor_init
             else jnp.zeros((d,), jnp.float32))
-    return _Carry(mean, jnp.full((d,), config.init_var, jnp.float32), mean,
+    return Carry(mean, jnp.full((d,), config.init_var, jnp.float32), mean,
                   jnp.float32(-jnp.inf))
 
 
-def _step(q_fn: QFn, config: SearchConfig, carry: _Carry, eps: jax.Array
-          ) -> tuple[_Carry, dict[str, jax.Array]]:
-    """One iteration of Algorithm 1 (lines 3-7) for one state; eps f32[N, d]."""
+def step(q_fn: QFn, config: SearchConfig, carry: Carry, eps: jax.Array
+          ) -> tuple[Carry, dict[str, jax.Array]]:
+    """One iteration of Algorithm 1 (lines 3-7) for one state; eps f32[N, d] ->
+    (carry, trace: candidates [N + 1, d], q [N + 1], elite_idx [M], weights [M], mean [d],
+    var [d])."""
     mean, var, best_a, best_q = carry
     samples = jnp.clip(mean + jnp.sqrt(var) * eps, -1.0, 1.0)
     cand = jnp.concatenate([mean[None], samples], axis=0)  # [N + 1, d], mu first
@@ -176,10 +183,12 @@ def _step(q_fn: QFn, config: SearchConfig, carry: _Carry, eps: jax.Array
     new_mean = w @ elites
     new_var = jnp.maximum(w @ jnp.square(elites - new_mean), jnp.float32(config.var_floor))
     trace = dict(candidates=cand, q=q, elite_idx=idx, weights=w, mean=new_mean, var=new_var)
-    return _Carry(new_mean, new_var, best_a, best_q), trace
+    return Carry(new_mean, new_var, best_a, best_q), trace
 
 
-def _finish(q_fn: QFn, config: SearchConfig, carry: _Carry) -> tuple[jax.Array, jax.Array]:
+def finish(q_fn: QFn, config: SearchConfig, carry: Carry) -> tuple[jax.Array, jax.Array]:
+    """The returned action f32[d] and its Q f32[]: the best seen (record_best), else the last
+    mean."""
     if config.record_best:
         return carry.best_action, carry.best_q
     # The last mean was never evaluated: one more Q evaluation gives its honest value.
@@ -189,9 +198,9 @@ def _finish(q_fn: QFn, config: SearchConfig, carry: _Carry) -> tuple[jax.Array, 
 def _run(q_fn: QFn, init_mean: jax.Array, key: chex.PRNGKey, config: SearchConfig,
          with_trace: bool = False) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
     eps = noise(key, config, init_mean.shape[-1])
-    carry0 = _initial(init_mean, config)
-    carry, trace = jax.lax.scan(lambda c, e: _step(q_fn, config, c, e), carry0, eps)
-    action, q = _finish(q_fn, config, carry)
+    carry0 = initial(init_mean, config)
+    carry, trace = jax.lax.scan(lambda c, e: step(q_fn, config, c, e), carry0, eps)
+    action, q = finish(q_fn, config, carry)
     if not with_trace:
         return action, q, {}
     trace = dict(trace, noise=eps, init_mean=carry0.mean, best_action=carry.best_action,

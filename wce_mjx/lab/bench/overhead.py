@@ -22,7 +22,7 @@ import jax
 
 from wce_mjx.config import TrainConfig
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
-from wce_mjx.lab.bench.train import _pieces, _synthetic_state, base_config, collect_fn, time_call
+from wce_mjx.lab.bench.train import base_config, collect_fn, pieces, synthetic_state, time_call
 
 
 def _median(fn: Any, arg: Any, reps: int) -> float:
@@ -86,8 +86,8 @@ def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
 
     # --- DDPG updates: one jitted alone vs num_envs of them in a lax.scan (no simulation)
     cfg = dataclasses.replace(base, seeds=1)
-    task, nets, tr = _pieces(cfg)
-    agent, replay = jax.jit(lambda k: _synthetic_state(cfg, task, tr, k))(jax.random.PRNGKey(0))
+    task, nets, tr = pieces(cfg)
+    agent, replay = jax.jit(lambda k: synthetic_state(cfg, task, tr, k))(jax.random.PRNGKey(0))
     key, t0 = jax.random.PRNGKey(1), jax.numpy.int32(0)
     upd = jax.jit(lambda ar: tr.update(ar[0], ar[1], key, t0)[:2])
     add("ddpg one update, jitted alone", _median(upd, (agent, replay), reps), 1, **cg)

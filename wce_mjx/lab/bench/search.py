@@ -65,19 +65,19 @@ def python_loop_search(networks: Networks, config: SearchConfig
         z = pre(networks.features(params, obs))
         keys = jax.random.split(key, init_mean.shape[0])
         eps = jax.vmap(lambda k: S.noise(k, config, networks.action_dim))(keys)  # [B, R, N, d]
-        carry = jax.vmap(lambda m: S._initial(m, config))(init_mean)
+        carry = jax.vmap(lambda m: S.initial(m, config))(init_mean)
         return z, carry, tuple(eps[:, r] for r in range(config.iterations))
 
     @jax.jit
     def step(params, z, carry, eps_r):
         _, post = S.head_split(networks, params)
-        return jax.vmap(lambda zb, c, e: S._step(functools.partial(post, zb), config, c, e)[0]
+        return jax.vmap(lambda zb, c, e: S.step(functools.partial(post, zb), config, c, e)[0]
                         )(z, carry, eps_r)
 
     @jax.jit
     def finish(params, z, carry):
         _, post = S.head_split(networks, params)
-        return jax.vmap(lambda zb, c: S._finish(functools.partial(post, zb), config, c))(z, carry)
+        return jax.vmap(lambda zb, c: S.finish(functools.partial(post, zb), config, c))(z, carry)
 
     def run(params, obs, init_mean, key):
         z, carry, eps = start(params, obs, init_mean, key)

@@ -61,7 +61,8 @@ def _variant(cfg: TrainConfig, reps: int) -> list[dict[str, Any]]:
     return rows
 
 
-def _pieces(cfg: TrainConfig) -> tuple[Any, Any, Any]:
+def pieces(cfg: TrainConfig) -> tuple[Any, Any, Any]:
+    """(task, networks, DDPG trainer) of a config, to time parts of a round alone."""
     from wce_mjx import ddpg
     from wce_mjx.env import GraspEnv, GraspTask
     from wce_mjx.networks import make_networks
@@ -71,7 +72,7 @@ def _pieces(cfg: TrainConfig) -> tuple[Any, Any, Any]:
     return task, nets, ddpg.make_trainer(cfg.ddpg, nets, task)
 
 
-def _synthetic_state(cfg: TrainConfig, task: Any, tr: Any, key: jax.Array) -> Any:
+def synthetic_state(cfg: TrainConfig, task: Any, tr: Any, key: jax.Array) -> Any:
     """One seed's TrainState with fresh networks and a full replay of random transitions
     (no simulation: updates can be timed without compiling the world)."""
     import jax.numpy as jnp
@@ -84,7 +85,7 @@ def _synthetic_state(cfg: TrainConfig, task: Any, tr: Any, key: jax.Array) -> An
     agent = ddpg.AgentState(actor=actor, critic=critic, target_actor=actor, target_critic=critic,
                             actor_opt=tr.actor_tx.init(actor), critic_opt=tr.critic_tx.init(critic))
     carry = jax.eval_shape(lambda k: task.reset(k, cfg.ddpg.num_envs), k_env)
-    example = tr._example_transition(carry)
+    example = tr.example_transition(carry)
     n = cfg.ddpg.buffer_size
     obs = example.obs
     rand_obs = (jax.random.randint(k_obs, (n, *obs.shape), 0, 256).astype(obs.dtype)
@@ -121,9 +122,9 @@ def _updates(cfg: TrainConfig, reps: int) -> dict[str, Any]:
     """One DDPG update for cfg.seeds seeds, batched as cfg.seed_vmap says (no simulation)."""
     from wce_mjx.train import over_seeds
 
-    task, _, tr = _pieces(cfg)
+    task, _, tr = pieces(cfg)
     keys = jax.random.split(jax.random.PRNGKey(0), cfg.seeds)
-    agent, replay = jax.jit(jax.vmap(lambda k: _synthetic_state(cfg, task, tr, k)))(keys)
+    agent, replay = jax.jit(jax.vmap(lambda k: synthetic_state(cfg, task, tr, k)))(keys)
     key = jax.random.PRNGKey(1)
 
     def update(ar):
@@ -148,9 +149,9 @@ def collect_fn(cfg: TrainConfig) -> tuple[Any, Any]:
     actor + exploration + MJX episode), vmapped over cfg.seeds seeds."""
     from wce_mjx import ddpg
 
-    task, nets, tr = _pieces(cfg)
+    task, nets, tr = pieces(cfg)
     keys = jax.random.split(jax.random.PRNGKey(0), cfg.seeds)
-    agent, replay = jax.jit(jax.vmap(lambda k: _synthetic_state(cfg, task, tr, k)))(keys)
+    agent, replay = jax.jit(jax.vmap(lambda k: synthetic_state(cfg, task, tr, k)))(keys)
     carry = jax.jit(jax.vmap(lambda k: task.reset(k, cfg.ddpg.num_envs)))(keys)
     state = ddpg.TrainState(agent=agent, replay=replay, carry=carry, key=keys,
                             iteration=jax.numpy.zeros((cfg.seeds,), jax.numpy.int32))
