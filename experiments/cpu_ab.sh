@@ -2,8 +2,8 @@
 # CPU A/Bs of DDPG settings on a small version of the paper's run: 32x32 images, batch 32,
 # replay 1024 prefilled with 512, 32 worlds, 3,200 iterations with the eps / sigma / beta
 # schedules scaled to 1,280 (paper: 50k and 20k). About 10 min per run on 2 cores.
-#   AB=objective (default): --ddpg.actor_objective logit vs probability (no pre-tanh penalty,
-#                           as when it was measured) -> experiments/results/cpu-ab/
+#   AB=objective (default): --ddpg.actor_objective logit vs probability, both without the
+#                           pre-tanh penalty, at fovy 40 deg -> experiments/results/cpu-ab/
 #   AB=preact:              --ddpg.actor_preact_l2 0 vs 0.01, camera fovy 24 deg (the
 #                           workspace fills more of the image) -> experiments/results/cpu-preact/
 #   AB=workspace:           a 10 x 10 cm workspace (fovy 16 deg) vs the paper's 30 x 30 cm
@@ -14,8 +14,8 @@
 #   AB=share:               --ddpg.positive_share 0.5 with the paper's 1,024-grasp replay vs a
 #                           4,096 one (holds every grasp of the run), both as AB=l2's A
 #                           (its preact0.01 arm is the share-0 baseline) -> results/cpu-share/
-#                           (its results predate the replay's current importance weights:
-#                           README "Results", Fourth)
+#                           (its committed results came from other importance weights:
+#                           docs/results.md)
 #   AB=balanced:            AB=share's two arms again at the current code (weights that keep
 #                           the rebalancing) -> results/cpu-share-balanced/
 #   AB=balanced-rep:        positive_share 0 vs 0.5 (1,024 replay), both as AB=balanced's arms,
@@ -33,7 +33,7 @@ source "$(dirname "$0")/lib.sh"  # PY, small_run
 AB=${AB:-objective}
 case "$AB" in
   objective) RES=experiments/results/cpu-ab; names=(logit probability)
-    common=(--env.camera.fovy_deg 40)  # measured at the default field of view
+    common=(--env.camera.fovy_deg 40)  # the default field of view, not the cpu preset's 24
     flags=("--ddpg.actor_objective logit --ddpg.actor_preact_l2 0"
            "--ddpg.actor_objective probability --ddpg.actor_preact_l2 0") ;;
   preact) RES=experiments/results/cpu-preact; names=(preact0 preact0.01)

@@ -13,8 +13,8 @@
 # pass through to a fresh run (e.g. --net.critic paper with RUN=critic-paper). EVAL_ARGS is
 # appended to the evaluations (e.g. EVAL_ARGS="--episodes 1" with --preset smoke: a CPU
 # smoke test of the whole call).
-# Provenance: put the local commit into the device command itself (WCE_COMMIT=<hash> ...):
-# $(git rev-parse HEAD) run on the device read a stale commit on 2026-12-15.
+# Provenance: put the local commit into the device command itself (WCE_COMMIT=<hash> ...): a
+# $(git rev-parse HEAD) evaluated on the device need not name the commit that was carried.
 # With $OUT set (device calls): $OUT/card.txt, $OUT/progress/ (the log as it comes), the run's
 # parts ($OUT/run.tgz.part-*), the results ($OUT/paper.tar.gz) and $OUT/search.json.
 set -euo pipefail

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 7, search inside training: train, evaluate and compare the modes of
+# Search inside training: train, evaluate and compare the modes of
 # --ddpg.search_in_training (off = the paper, explore, distill, both) into
 # experiments/results/search-in-training/ (modes.md/json, curves.csv/png, timing.md/json).
 #

@@ -1,7 +1,7 @@
 """Object sets: the paper's 18 polycube blocks by default, or any set of polycubes and meshes.
 
-An object set is a JSON file (`assets/blocks.json` is the catalog, the default; README "Bring
-your own objects" shows the format). Each object is either a polycube (`cells`: cube units
+An object set is a JSON file (`assets/blocks.json` is the catalog, the default;
+docs/objects.md shows the format). Each object is either a polycube (`cells`: cube units
 (i, j, k) of edge CUBE = 5 cm) or a mesh file (`mesh`: OBJ / STL / GLB / PLY read by trimesh,
 `scale` to metres), with a `split` (train, test or novel) and optional predefined grasps. A
 set may `include` another set file (its objects come first; the catalog's novel companion

@@ -1,5 +1,5 @@
 """Frozen configuration dataclasses; the defaults are the paper's values (section IV-A)
-except where README "Choices" says why not: DDPGConfig.num_envs, actor_objective and
+except where docs/choices.md says why not: DDPGConfig.num_envs, actor_objective and
 actor_preact_l2, NetworkConfig.critic (the glimpse critic).
 
 Every module takes its settings from one of these. The command lines (`wce_mjx.cli`) are
@@ -61,8 +61,8 @@ class EnvConfig:
     # MJX only: the solver gets at most this many contacts per world (the deepest ones; the
     # scene has 72 candidates, at most ~44 touch at once); -1 keeps all. Native MuJoCo ignores it.
     max_contact_points: int = -1
-    # the object set (wce_mjx.blocks; README "Bring your own objects"): a set file, relative to
-    # the working directory or the repo root; "" = the paper's 18 blocks (assets/blocks.json)
+    # the object set (wce_mjx.blocks; docs/objects.md): a set file, relative to the working
+    # directory or the repo root; "" = the paper's 18 blocks (assets/blocks.json)
     objects: str = ""
     camera: CameraConfig = CameraConfig()
 
@@ -104,7 +104,7 @@ ACTORS = ("paper", "coord", "spatial")  # NetworkConfig.actor
 class NetworkConfig:
     """Actor and critic: 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3), FC 300, 200.
 
-    The critic's default input is not the paper's (README "Choices": the paper's critic ranks
+    The critic's default input is not the paper's (docs/choices.md: the paper's critic ranks
     held-out grasps at chance here); `critic="paper"` is the paper's network exactly.
     """
 
@@ -112,7 +112,7 @@ class NetworkConfig:
     kernels: tuple[int, ...] = (7, 5, 5, 3)
     stride: int = 2
     hidden: tuple[int, ...] = (300, 200)
-    # the critic's input (README "Choices"): "paper" = the conv trunk on the whole image, the
+    # the critic's input (docs/choices.md): "paper" = the conv trunk on the whole image, the
     # action joined after it; "glimpse" = the same conv stack and FC layers on a crop of the
     # image centred on the grasp and turned with it (what lies between the fingers); "fmap" =
     # a conv feature map once per state, FC layers on a turned patch of it at the grasp
@@ -206,7 +206,8 @@ class DDPGConfig:
     batch_size: int = 256
     buffer_size: int = 1024
     prefill: int = 512  # uniform-random transitions in the buffer before training starts
-    # worlds collecting in parallel, every num_envs iterations (1 = paper); README says why 200
+    # worlds collecting in parallel, every num_envs iterations (1 = paper; docs/choices.md says
+    # why 200)
     num_envs: int = 200
     actor_lr: float = 1e-3
     critic_lr: float = 1e-3
@@ -218,7 +219,7 @@ class DDPGConfig:
     per_beta_iters: int = 20_000  # beta rises linearly to 1.0 over these iterations
     per_eps: float = 1e-3  # priority = |TD error| + per_eps
     # share of each minibatch drawn from the stored successes (reward > 0), by prioritized
-    # replay restricted to them; 0 = the paper (not in the paper; README "Results")
+    # replay restricted to them; 0 = the paper (not in the paper; docs/results.md)
     positive_share: float = 0.0
     eps_start: float = 1.0  # probability of exploring
     eps_end: float = 0.05
@@ -228,13 +229,13 @@ class DDPGConfig:
     sigma_iters: int = 20_000
     # what the actor ascends: "logit" (the critic's logit) or "probability" (Q = its sigmoid,
     # plain DDPG). Same maximiser; the probability's gradient vanishes (~Q) where Q ~ 0, which
-    # is where a poor actor's grasps are (README "Choices"). A value critic has no sigmoid:
+    # is where a poor actor's grasps are (docs/choices.md). A value critic has no sigmoid:
     # its actor ascends the value either way.
     actor_objective: str = "logit"
     # coefficient of mean(u^2) added to the actor's loss, u the actor's output before its
     # tanh (0 = plain DDPG). A saturated tanh passes no gradient, so an actor pushed into a
     # corner of the action box cannot come back even once the critic learns the corner fails;
-    # this keeps |u| small unless the critic's gradient outweighs it. README "Choices".
+    # this keeps |u| small unless the critic's gradient outweighs it (docs/choices.md).
     actor_preact_l2: float = 0.01
     # Search inside training (the paper's future work; "off" is the paper):
     # "explore": collected actions are WCE's action over the current critic, started from the

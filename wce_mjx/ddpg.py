@@ -7,7 +7,7 @@ The host (`wce_mjx.train`) only calls `make_trainer(...).chunk` in a loop, logs 
 The algorithm does not know about grasping: it talks to a `Task` (below), which owns the
 worlds. `wce_mjx.env.GraspTask` is the grasp task (tests/pendulum.py: gymnax Pendulum-v1).
 
-Choices where the paper is silent (also in README):
+Choices where the paper is silent (docs/choices.md says why):
 - Critic loss: binary cross-entropy on the critic's logit for a success-probability critic
   (`critic_output="probability"`), squared error for an unbounded value critic. Both are
   weighted by the prioritized-replay importance weights.

@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world-only", action="store_true", help="only step 1 (the world)")
     parser.add_argument("--out", default=str(OUT), help="folder for step 1's files")
     parser.add_argument("--blocks", default="", metavar="PATH",
-                        help="object set file (README 'Bring your own objects'); default: the "
+                        help="object set file (docs/objects.md); default: the "
                              "paper's 18 blocks")
     args = parser.parse_args(argv)
     try:

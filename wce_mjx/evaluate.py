@@ -68,9 +68,9 @@ def add_run_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", default="latest",
                         help="run folder (name under experiments/runs/, path, or 'latest')")
     parser.add_argument("--blocks", default=None, metavar="PATH",
-                        help="object set file to evaluate on (README 'Bring your own "
-                             "objects'; e.g. assets/novel.json adds a novel column); default: "
-                             "the run's own set (the paper's 18 blocks)")
+                        help="object set file to evaluate on (docs/objects.md; e.g. "
+                             "assets/novel.json adds a novel column); default: the run's own "
+                             "set (the paper's 18 blocks)")
     parser.add_argument("--out", default=None,
                         help="results folder (default experiments/results/<run name>)")
 

@@ -355,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
                              "wall-clock, with a checkpoint; continue later with --resume (for "
                              "job slots of fixed length)")
     parser.add_argument("--blocks", default=None, metavar="PATH",
-                        help="object set file to train on (README 'Bring your own objects'); "
+                        help="object set file to train on (docs/objects.md); "
                              "the same as --env.objects; default: the paper's 18 blocks "
                              "(assets/blocks.json)")
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)

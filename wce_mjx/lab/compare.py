@@ -1,4 +1,5 @@
-"""`python -m wce_mjx.lab.compare`: evaluated runs side by side (issue 7, search inside training).
+"""`python -m wce_mjx.lab.compare`: evaluated runs side by side (e.g. the modes of search inside
+training).
 
 Each run is given as `LABEL=RESULTS_DIR`: a folder written by `wce_mjx.evaluate` (table1.json
 and table1_outcomes.npz) and the run's metrics.jsonl, found in RESULTS_DIR (the experiment
