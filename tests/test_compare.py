@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wce_mjx import blocks, cli, report, runs, stats
+from wce_mjx import blocks, cli, report, stats
 from wce_mjx.config import EvalConfig, TrainConfig
 from wce_mjx.lab import compare
 
@@ -67,14 +67,14 @@ def make_run(path: Path, r: dict[str, np.ndarray], lines: list[dict] | None = No
 
 def test_outcomes_round_trip(tmp_path):
     r = rewards(seeds=3)
-    runs.save_outcomes(tmp_path / "o.npz", r)
-    back = runs.load_outcomes(tmp_path / "o.npz")
+    report.save_outcomes(tmp_path / "o.npz", r)
+    back = report.load_outcomes(tmp_path / "o.npz")
     assert set(back) == set(r)
     assert back["DDPG"].dtype == np.uint8 and back["_block_ids"].dtype == np.int32
     for k in r:
         np.testing.assert_array_equal(back[k], r[k])
-    runs.save_outcomes(tmp_path / "f.npz", {"x": np.array([[0.5, 1.0]]), "_block_ids": IDS[:2]})
-    assert runs.load_outcomes(tmp_path / "f.npz")["x"][0, 0] == 0.5  # not 0/1: kept as float
+    report.save_outcomes(tmp_path / "f.npz", {"x": np.array([[0.5, 1.0]]), "_block_ids": IDS[:2]})
+    assert report.load_outcomes(tmp_path / "f.npz")["x"][0, 0] == 0.5  # not 0/1: kept as float
 
 
 def test_identical_runs_pair_to_zero(tmp_path):

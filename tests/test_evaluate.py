@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from wce_mjx import ablate, evaluate, evaluator, figures, report, runs, stats
+from wce_mjx import ablate, evaluate, evaluator, figures, report, stats
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
 
 
@@ -78,7 +78,7 @@ def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     assert data["meta"]["episodes"] == 1
     assert (out / "table1.md").read_text().count("|") > 20
     assert len((out / "table1_per_block.csv").read_text().splitlines()) == 1 + 18 * 5
-    outcomes = runs.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
+    outcomes = report.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
     assert set(outcomes) == set(evaluate.APPROACHES) | {"_block_ids"}
     assert outcomes["DDPG"].shape == (data["meta"]["seeds"], 18)
     assert stats.summarise(outcomes)["splits"]["test"]["DDPG"]["rate"] == pytest.approx(

@@ -27,6 +27,26 @@ FEW_EPISODES = 20  # below this many episodes per block, Table I says it is a sm
 ABLATION_LABELS = {"DDPG-WCE": "WCE", "CE": "CE"}  # the ablation's names where they differ
 
 
+def save_outcomes(path: Path, rewards: dict[str, np.ndarray]) -> None:
+    """Per-episode outcomes: each approach -> uint8 [S, E] (float32 if a reward is not 0/1),
+    and `_block_ids` int32 [E]. Two runs evaluated with the same EvalConfig (and env) share
+    the placements, so their episodes pair up index by index (`wce_mjx.lab.compare`)."""
+    arrays = {}
+    for k, v in rewards.items():
+        v = np.asarray(v)
+        if k == "_block_ids":
+            arrays[k] = v.astype(np.int32)
+        else:
+            arrays[k] = v.astype(np.uint8) if np.isin(v, (0, 1)).all() else v.astype(np.float32)
+    np.savez_compressed(path, **arrays)
+
+
+def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
+    """The rewards written by `save_outcomes` (approach -> [S, E], `_block_ids` -> [E])."""
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
 def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,
              trained: dict[str, list[int]] | None = None) -> dict[str, Any]:
     """Provenance of an evaluation; `trained`: {phase: [iteration reached, iterations]}."""
@@ -108,7 +128,7 @@ def write_results(out_dir: Path, name: str, summary: dict[str, Any], meta: dict[
     """`{name}.json`, `.md`, `_per_block.csv` and, given the rewards, `{name}_outcomes.npz`."""
     out_dir.mkdir(parents=True, exist_ok=True)
     if rewards is not None:
-        runs.save_outcomes(out_dir / f"{name}_outcomes.npz", rewards)
+        save_outcomes(out_dir / f"{name}_outcomes.npz", rewards)
     (out_dir / f"{name}.json").write_text(json.dumps({"meta": meta, **summary}, indent=2))
     (out_dir / f"{name}.md").write_text(markdown)
     with (out_dir / f"{name}_per_block.csv").open("w", newline="") as f:

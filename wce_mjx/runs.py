@@ -1,6 +1,6 @@
 """Run folders and what is saved in them: where runs and results live, a run's config, its
-logs (metrics.jsonl, TensorBoard, segments.jsonl), per-episode outcomes, and the provenance
-(card, date, commit) stamped on every result.
+logs (metrics.jsonl, TensorBoard, segments.jsonl), and the provenance (card, date, commit)
+stamped on every result.
 
 A run folder `experiments/runs/<name>/` holds:
   config.json        the resolved TrainConfig (resume reads it back)
@@ -150,26 +150,6 @@ def record_segment(run_dir: Path, phase: str, s: dict[str, Any]) -> float:
 
 
 # ----------------------------------------------------------------------------- results
-
-
-def save_outcomes(path: Path, rewards: dict[str, np.ndarray]) -> None:
-    """Per-episode outcomes: each approach -> uint8 [S, E] (float32 if a reward is not 0/1),
-    and `_block_ids` int32 [E]. Two runs evaluated with the same EvalConfig (and env) share
-    the placements, so their episodes pair up index by index (`wce_mjx.lab.compare`)."""
-    arrays = {}
-    for k, v in rewards.items():
-        v = np.asarray(v)
-        if k == "_block_ids":
-            arrays[k] = v.astype(np.int32)
-        else:
-            arrays[k] = v.astype(np.uint8) if np.isin(v, (0, 1)).all() else v.astype(np.float32)
-    np.savez_compressed(path, **arrays)
-
-
-def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
-    """The rewards written by `save_outcomes` (approach -> [S, E], `_block_ids` -> [E])."""
-    with np.load(path, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
 
 
 def commit() -> str:

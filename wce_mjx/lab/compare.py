@@ -77,7 +77,7 @@ def load_run(label: str, results: Path, metrics: Path | None = None,
     cfg_path = metrics.parent / "config.json"
     config = json.loads(cfg_path.read_text()) if cfg_path.exists() else None
     return {"label": label, "results": str(results), "metrics": str(metrics), "meta": meta,
-            "outcomes": runs.load_outcomes(npz), "records": recs, "config": config}
+            "outcomes": report.load_outcomes(npz), "records": recs, "config": config}
 
 
 def check_pairable(runs: list[dict[str, Any]]) -> None:
