@@ -7,7 +7,7 @@ The host (`wce_mjx.train`) only calls `make_trainer(...).chunk` in a loop, logs 
 The algorithm does not know about grasping: it talks to a `Task` (below), which owns the
 worlds. `wce_mjx.env.GraspTask` is the grasp task (tests/pendulum.py: gymnax Pendulum-v1).
 
-Choices where the paper is silent (also in README):
+Choices where the paper is silent (docs/choices.md says why):
 - Critic loss: binary cross-entropy on the critic's logit for a success-probability critic
   (`critic_output="probability"`), squared error for an unbounded value critic. Both are
   weighted by the prioritized-replay importance weights.
@@ -362,7 +362,7 @@ class Trainer:
                            actor_opt=self.actor_tx.init(actor),
                            critic_opt=self.critic_tx.init(critic))
         carry = self.task.reset(k_reset, cfg.num_envs)
-        example = self._example_transition(carry)
+        example = self.example_transition(carry)
         state = TrainState(agent=agent, replay=replay_lib.init(example, cfg.buffer_size),
                            carry=carry, key=key, iteration=jnp.zeros((), jnp.int32))
 
@@ -383,8 +383,9 @@ class Trainer:
             state = state.replace(carry=carry, replay=replay_lib.add(state.replay, tr))
         return state
 
-    def _example_transition(self, carry: Any) -> Transition:
-        """Shapes/dtypes of one transition, without running the task."""
+    def example_transition(self, carry: Any) -> Transition:
+        """A transition of zeros with the shapes and dtypes the task gives the worlds `carry`
+        (the replay's layout), by abstract evaluation: the task does not run."""
         def one(c):
             obs = self.task.observe(c)
             a = jnp.zeros((obs.shape[0], self.task.action_dim), jnp.float32)
@@ -394,8 +395,8 @@ class Trainer:
 
 
 def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
-    """A Trainer for `task`; validates settings (before any compile)."""
-    cfg.validate()
+    """A Trainer for `task` (`cfg` is trusted to be valid: `DDPGConfig.validate`); checks
+    that the networks fit the task."""
     if tuple(nets.obs_shape) != tuple(task.obs_shape) or nets.action_dim != task.action_dim:
         raise ValueError(f"networks (obs {nets.obs_shape}, action {nets.action_dim}) do not match "
                          f"the task (obs {task.obs_shape}, action {task.action_dim})")

@@ -43,7 +43,6 @@ Entry points:
 - `search_critic_naive(...)`: the whole critic (trunk included) on every sample, in chunks of
   states; the reference and the benchmark's baseline.
 - `search_trace(...)`: every intermediate of one search (figures, tests).
-- `fig2_q`, `fig2_toy(key)`: the paper's Fig. 2 toy (step-shaped Q, one CE and one WCE step).
 
 `search` and `search_batch` are pure traceable functions: call them under `jax.jit`.
 All validation (config values, shapes) happens in Python before any tracing.
@@ -59,7 +58,6 @@ from typing import Any, NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from wce_mjx.config import SearchConfig
 from wce_mjx.networks import Networks, Params
@@ -123,7 +121,9 @@ def _action_dim(init_mean: Any, ndim: int, name: str = "init_mean") -> int:
 # ----------------------------------------------------------------------------- the algorithm
 
 
-class _Carry(NamedTuple):
+class Carry(NamedTuple):
+    """The state of one state's search between iterations."""
+
     mean: jax.Array  # f32[d]
     var: jax.Array  # f32[d]
     best_action: jax.Array  # f32[d]
@@ -150,17 +150,22 @@ def elite_weights(q_elite: jax.Array, config: SearchConfig) -> jax.Array:
     return jax.nn.softmax(z, axis=-1)
 
 
-def _initial(init_mean: jax.Array, config: SearchConfig) -> _Carry:
+def initial(init_mean: jax.Array, config: SearchConfig) -> Carry:
+    """The search before its first iteration (Algorithm 1, line 1) for one state: the mean
+    (init_mean f32[d] clipped to the box, or 0 without actor_init), sigma^2 = init_var, the
+    mean as the best action so far with Q -inf."""
     d = init_mean.shape[-1]
     mean = (jnp.clip(init_mean.astype(jnp.float32), -1.0, 1.0) if config.actor_init
             else jnp.zeros((d,), jnp.float32))
-    return _Carry(mean, jnp.full((d,), config.init_var, jnp.float32), mean,
+    return Carry(mean, jnp.full((d,), config.init_var, jnp.float32), mean,
                   jnp.float32(-jnp.inf))
 
 
-def _step(q_fn: QFn, config: SearchConfig, carry: _Carry, eps: jax.Array
-          ) -> tuple[_Carry, dict[str, jax.Array]]:
-    """One iteration of Algorithm 1 (lines 3-7) for one state; eps f32[N, d]."""
+def step(q_fn: QFn, config: SearchConfig, carry: Carry, eps: jax.Array
+          ) -> tuple[Carry, dict[str, jax.Array]]:
+    """One iteration of Algorithm 1 (lines 3-7) for one state; eps f32[N, d] ->
+    (carry, trace: candidates [N + 1, d], q [N + 1], elite_idx [M], weights [M], mean [d],
+    var [d])."""
     mean, var, best_a, best_q = carry
     samples = jnp.clip(mean + jnp.sqrt(var) * eps, -1.0, 1.0)
     cand = jnp.concatenate([mean[None], samples], axis=0)  # [N + 1, d], mu first
@@ -178,10 +183,12 @@ def _step(q_fn: QFn, config: SearchConfig, carry: _Carry, eps: jax.Array
     new_mean = w @ elites
     new_var = jnp.maximum(w @ jnp.square(elites - new_mean), jnp.float32(config.var_floor))
     trace = dict(candidates=cand, q=q, elite_idx=idx, weights=w, mean=new_mean, var=new_var)
-    return _Carry(new_mean, new_var, best_a, best_q), trace
+    return Carry(new_mean, new_var, best_a, best_q), trace
 
 
-def _finish(q_fn: QFn, config: SearchConfig, carry: _Carry) -> tuple[jax.Array, jax.Array]:
+def finish(q_fn: QFn, config: SearchConfig, carry: Carry) -> tuple[jax.Array, jax.Array]:
+    """The returned action f32[d] and its Q f32[]: the best seen (record_best), else the last
+    mean."""
     if config.record_best:
         return carry.best_action, carry.best_q
     # The last mean was never evaluated: one more Q evaluation gives its honest value.
@@ -191,9 +198,9 @@ def _finish(q_fn: QFn, config: SearchConfig, carry: _Carry) -> tuple[jax.Array, 
 def _run(q_fn: QFn, init_mean: jax.Array, key: chex.PRNGKey, config: SearchConfig,
          with_trace: bool = False) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
     eps = noise(key, config, init_mean.shape[-1])
-    carry0 = _initial(init_mean, config)
-    carry, trace = jax.lax.scan(lambda c, e: _step(q_fn, config, c, e), carry0, eps)
-    action, q = _finish(q_fn, config, carry)
+    carry0 = initial(init_mean, config)
+    carry, trace = jax.lax.scan(lambda c, e: step(q_fn, config, c, e), carry0, eps)
+    action, q = finish(q_fn, config, carry)
     if not with_trace:
         return action, q, {}
     trace = dict(trace, noise=eps, init_mean=carry0.mean, best_action=carry.best_action,
@@ -392,56 +399,3 @@ def search_critic_naive(networks: Networks, critic_params: Params, obs: jax.Arra
         raise ValueError(f"chunk: must be a positive int, got {chunk!r}")
     return _search_critic_naive_jit(critic_params, obs, init_mean, key, networks=networks,
                                     config=config, chunk=min(chunk, int(jnp.shape(obs)[0])))
-
-
-# ----------------------------------------------------------------------------- Fig. 2 toy
-
-FIG2_OPTIMUM = (0.5, 0.5)
-FIG2_RADIUS = 0.1  # radius of the disc where Q ~ 1
-FIG2_INIT_MEAN = (0.3, 0.3)
-FIG2_CONFIG = SearchConfig(iterations=1, population=64, elites=6, init_var=0.09,
-                           temperature=0.2, actor_init=True, record_best=False)
-
-
-def fig2_q(a: jax.Array) -> jax.Array:
-    """The Fig. 2 toy critic on [-1, 1]^2: f32[..., 2] -> f32[...], a near-step function.
-
-    Inside the disc of radius FIG2_RADIUS around FIG2_OPTIMUM: 0.99 .. 1.0 (1 at the
-    optimum); elsewhere tiny deterministic "noise" in [1e-5, 1e-3] (a hash of a), like an
-    imperfect critic's near-zero predictions (paper: 1e-3 or 1e-5).
-    """
-    a = jnp.asarray(a, jnp.float32)
-    r2 = jnp.sum(jnp.square(a - jnp.asarray(FIG2_OPTIMUM, jnp.float32)), axis=-1)
-    u = jnp.sin(a[..., 0] * 12.9898 + a[..., 1] * 78.233) * 43758.5453
-    u = u - jnp.floor(u)  # pseudo-random in [0, 1)
-    low = jnp.power(10.0, -5.0 + 2.0 * u)
-    high = 1.0 - 0.01 * r2 / FIG2_RADIUS**2
-    return jnp.where(r2 <= FIG2_RADIUS**2, high, low).astype(jnp.float32)
-
-
-def fig2_toy(key: chex.PRNGKey, config: SearchConfig = FIG2_CONFIG) -> dict[str, np.ndarray]:
-    """One CE and one WCE iteration on `fig2_q` from FIG2_INIT_MEAN, same samples (Fig. 2).
-
-    Returns numpy arrays: samples [N, 2], sample_q [N], init_mean [2], elites [M, 2],
-    elite_q [M], ce_mean [2], wce_mean [2], ce_weights [M], wce_weights [M], optimum [2],
-    radius []. Elites are the same for both (selection does not depend on the weights).
-    """
-    _check_config(config)
-    _check_key(key)
-    return {k: np.asarray(v) for k, v in _fig2_jit(key, config=config).items()}
-
-
-@functools.partial(jax.jit, static_argnames=("config",))
-def _fig2_jit(key: chex.PRNGKey, *, config: SearchConfig) -> dict[str, jax.Array]:
-    init = jnp.asarray(FIG2_INIT_MEAN, jnp.float32)
-    ce = search_trace(fig2_q, init, key, dataclasses.replace(config, iterations=1,
-                                                            weighted=False))
-    wce = search_trace(fig2_q, init, key, dataclasses.replace(config, iterations=1,
-                                                             weighted=True))
-    idx = ce["elite_idx"][0]
-    out = dict(samples=ce["candidates"][0, 1:], sample_q=ce["q"][0, 1:], init_mean=init,
-               elites=ce["candidates"][0, idx], elite_q=ce["q"][0, idx],
-               ce_mean=ce["mean"][0], wce_mean=wce["mean"][0], ce_weights=ce["weights"][0],
-               wce_weights=wce["weights"][0], optimum=jnp.asarray(FIG2_OPTIMUM, jnp.float32),
-               radius=jnp.float32(FIG2_RADIUS))
-    return out

@@ -3,7 +3,7 @@
 `build` turns a TrainConfig into compiled, seed-vmapped phases; `run_phase` is the host loop
 (progress bar, logs, checkpoints, Ctrl-C, time limit); `train` runs every phase in a run folder
 (`wce_mjx.runs` says what it holds). Evaluation during training is a callback, `progress_fn`
-(by default `wce_mjx.rollout.progress_evaluator`), not part of the training program.
+(by default `wce_mjx.evaluator.progress_evaluator`), not part of the training program.
 
 The host loop only draws the progress bar, logs and saves: each chunk of `chunk` iterations is
 one compiled call (`jit(vmap(lax.scan(...)))` over seeds). A resumed run continues from the
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from wce_mjx import checkpoints, cli, ddpg, rollout, sharding, sl
+from wce_mjx import checkpoints, cli, ddpg, evaluator, params, sharding, sl
 from wce_mjx.config import (
     CameraConfig,
     ConfigError,
@@ -42,8 +42,8 @@ from wce_mjx.config import (
     TrainConfig,
 )
 from wce_mjx.env import GraspEnv, GraspTask
-from wce_mjx.networks import Networks, make_networks
-from wce_mjx.runs import EXPORT, RUNS, Logger, load_config, record_segment, resolve_run
+from wce_mjx.networks import Networks
+from wce_mjx.runs import RUNS, Logger, load_config, record_segment, resolve_run
 
 
 def _smoke() -> TrainConfig:
@@ -57,7 +57,27 @@ def _smoke() -> TrainConfig:
         sl=SLConfig(iterations=64, batch_size=32))
 
 
-PRESETS: dict[str, Callable[[], TrainConfig]] = {"paper": TrainConfig, "smoke": _smoke}
+def _cpu() -> TrainConfig:
+    """The paper's run scaled down to 2 CPU cores (about 7 minutes of DDPG): the 30 x 30 cm
+    workspace, 32 x 32 RGB-D at a 24 degree field of view (the workspace fills the image as
+    at 128 px and 40 degrees), glimpse crops of 16 px (the image's own resolution over
+    24 cm), batch 32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
+    over 1,280 iterations, 3,200 iterations; progress evaluations every 1,600 iterations with
+    the critic's ROC AUC on 1,000 uniform random grasps; no SL. The learning check
+    (experiments/learning_check.py) and the CPU A/Bs (experiments/lib.sh small_run) start
+    from it."""
+    return TrainConfig(
+        preset="cpu", seeds=1, chunk=320, checkpoint_every=1600, train_sl=False,
+        eval_every=1600, eval_episodes=20, eval_auc_grasps=1000,
+        env=EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24.0)),
+        net=NetworkConfig(crop_px=16),
+        ddpg=DDPGConfig(iterations=3200, batch_size=32, buffer_size=1024, prefill=512,
+                        num_envs=32, per_beta_iters=1280, eps_iters=1280, sigma_iters=1280),
+        sl=SLConfig(iterations=320, batch_size=32))
+
+
+PRESETS: dict[str, Callable[[], TrainConfig]] = {"paper": TrainConfig, "smoke": _smoke,
+                                                 "cpu": _cpu}
 
 
 # ----------------------------------------------------------------------------- building
@@ -111,14 +131,12 @@ ProgressFn = Callable[[TrainConfig, GraspEnv, Networks], Callable[[Any], dict[st
 
 @functools.lru_cache(maxsize=8)
 def build(cfg: TrainConfig) -> tuple[GraspEnv, Networks, list[Phase]]:
-    """Env, networks and the phases of a run, without a progress evaluator (nothing is
-    compiled here; cached per config, so a resumed run in the same process reuses the
-    compiled chunks)."""
-    cfg.validate()
+    """Env, networks and the phases of a validated config, without a progress evaluator
+    (nothing is compiled here; cached per config, so a resumed run in the same process reuses
+    the compiled chunks)."""
     env = GraspEnv(cfg.env)
     task = GraspTask(env)
-    nets = make_networks(cfg.net, task.obs_shape, task.action_dim, task.critic_output,
-                         cfg.env)
+    nets = params.networks(cfg)  # the networks `params.load` rebuilds the parameters with
     trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
     rounds = cfg.chunk // cfg.ddpg.num_envs
     seeds = functools.partial(over_seeds, seeds=cfg.phase_seeds("sl"), seed_vmap=cfg.seed_vmap)
@@ -269,10 +287,12 @@ def progress_of(cfg: TrainConfig, progress_fn: ProgressFn) -> Callable[[Any], di
 
 def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
           devices: int | None = None, time_limit_s: float | None = None,
-          progress_fn: ProgressFn | None = rollout.progress_evaluator,
+          progress_fn: ProgressFn | None = evaluator.progress_evaluator,
           only: tuple[str, ...] | None = None) -> dict:
     """Run (or continue) every phase of `cfg` in `run_dir`; returns the summary.
 
+    cfg: a validated TrainConfig (`TrainConfig.validate`; the command line and
+    `runs.load_config` validate the configs they make).
     devices: how many devices share the seeds (default: the most that divide cfg.seeds).
     time_limit_s: stop (with a checkpoint, resumable) after the first chunk that ends past
     this many seconds from now.
@@ -281,7 +301,6 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     only: run just these phases ("ddpg", "sl"); summary.json keeps the other phases' entries.
     """
     deadline = None if time_limit_s is None else time.time() + time_limit_s
-    cfg.validate()
     mesh = sharding.mesh_for(devices, cfg.seeds, "seeds")
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg_path = run_dir / "config.json"
@@ -320,66 +339,6 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
     return summary
 
 
-def _params_of(phase: str, state: Any) -> dict[str, Any]:
-    if phase == "ddpg":
-        return {"actor": state.agent.actor, "critic": state.agent.critic}
-    return {"sl": state.params}
-
-
-def load_params(run_dir: Path) -> dict[str, Any]:
-    """Trained parameters of a run (leading seed axis): {'actor', 'critic', 'sl'} plus
-    'config', 'nets' and 'trained' ({phase: [iteration reached, iterations]}). Read from the
-    checkpoints, or, where a phase has none, from the run's `export/` folder (`--export`:
-    parameters alone, small enough to move between machines). A phase other than DDPG that
-    never started is left out, with a warning."""
-    cfg = load_config(run_dir)
-    _, nets, phases = build(cfg)
-    out: dict[str, Any] = {"config": cfg, "nets": nets}
-    for phase in phases:
-        abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
-        ck = run_dir / "checkpoints" / phase.name
-        if (phase.name != "ddpg" and checkpoints.latest_step(ck) is None
-                and not (run_dir / EXPORT / phase.name).exists()):
-            print(f"warning: {phase.name} has not started in {run_dir} (no checkpoint); its "
-                  f"parameters are left out", file=sys.stderr)
-            continue
-        if checkpoints.latest_step(ck) is None and (run_dir / EXPORT / phase.name).exists():
-            want = jax.eval_shape(lambda s, n=phase.name: _params_of(n, s), abstract)
-            step, params = checkpoints.restore(run_dir / EXPORT / phase.name, want)
-        else:
-            step, state = checkpoints.restore(ck, abstract)
-            params = _params_of(phase.name, state)
-        if step < phase.iterations:
-            print(f"warning: {phase.name} parameters are at iteration {step} of "
-                  f"{phase.iterations} (run not finished)", file=sys.stderr)
-        out.update(params)
-        out.setdefault("trained", {})[phase.name] = [int(step), int(phase.iterations)]
-    return out
-
-
-def export_params(run_dir: Path) -> Path:
-    """Write the newest parameters of every phase to `<run>/export/<phase>/` (Orbax, no
-    replay buffer or optimiser state: ~15 MB per 5 seeds and network) and return the folder."""
-    cfg = load_config(run_dir)
-    _, _, phases = build(cfg)
-    for phase in phases:
-        abstract = jax.eval_shape(phase.init, seed_keys(cfg, phase.name))
-        if phase.name != "ddpg" and checkpoints.latest_step(
-                run_dir / "checkpoints" / phase.name) is None:
-            print(f"warning: {phase.name} has not started (no checkpoint); not exported",
-                  file=sys.stderr)
-            continue
-        ck = run_dir / "checkpoints" / phase.name
-        step = checkpoints.latest_step(ck)
-        if step is not None and checkpoints.latest_step(run_dir / EXPORT / phase.name) == step:
-            print(f"{phase.name}: iteration {step} is exported already")
-            continue
-        step, state = checkpoints.restore(ck, abstract)
-        checkpoints.save(run_dir / EXPORT / phase.name, step, _params_of(phase.name, state),
-                         keep=1)
-    return run_dir / EXPORT
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = cli.ArgumentParser(
         prog="python -m wce_mjx.train",
@@ -387,9 +346,11 @@ def main(argv: list[str] | None = None) -> int:
                     "grasping world. Any config field can be overridden, e.g. "
                     "--ddpg.batch_size 64 --env.camera.image_size 64.")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
-                        help="starting values: 'paper' (the paper's settings, default) or "
-                             "'smoke' (32x32 images, small batches, 128 iterations: a CPU in a "
-                             "few minutes)")
+                        help="starting values: 'paper' (the paper's settings, default), "
+                             "'cpu' (the paper's run scaled down to 2 CPU cores: 32x32 images, "
+                             "batch 32, 3,200 iterations, about 7 minutes) or 'smoke' (32x32 "
+                             "images, small batches, 128 iterations: the pipeline in a few "
+                             "minutes)")
     parser.add_argument("--resume", metavar="RUN",
                         help="continue a stopped run (folder name under experiments/runs/, a "
                              "path, or 'latest'); takes its config from the run folder")
@@ -401,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
                              "wall-clock, with a checkpoint; continue later with --resume (for "
                              "job slots of fixed length)")
     parser.add_argument("--blocks", default=None, metavar="PATH",
-                        help="object set file to train on (README 'Bring your own objects'); "
+                        help="object set file to train on (docs/objects.md); "
                              "the same as --env.objects; default: the paper's 18 blocks "
                              "(assets/blocks.json)")
     parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
@@ -411,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     sharding.setup(args)
     if args.export:
         try:
-            print(f"exported to {export_params(resolve_run(args.export))}")
+            print(f"exported to {params.export(resolve_run(args.export))}")
         except (ConfigError, checkpoints.CheckpointError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
@@ -429,14 +390,14 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError(f"--resume takes the run's own config; do not also pass "
                                   f"{', '.join('--' + k for k in given)}")
             run_dir = resolve_run(args.resume)
-            cfg = load_config(run_dir)
+            cfg = load_config(run_dir)  # validated
         else:
             cfg = cli.apply(PRESETS[args.preset](), given)
+            cfg.validate()
             name = cfg.run_name or f"{cfg.preset}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
             run_dir = RUNS / name
             if (run_dir / "config.json").exists():
                 raise ConfigError(f"run_name: {run_dir} already exists; use --resume {name}")
-        cfg.validate()
         sharding.resolve_devices(args.devices, cfg.seeds, "seeds")
     except (ConfigError, ValueError) as e:
         parser.error(str(e))
