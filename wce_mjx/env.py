@@ -82,7 +82,7 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mujoco-mjx prints "Failed to import warp"
     from mujoco import mjx  # twice on import; the JAX implementation used here needs no warp
 
-from wce_mjx import blocks, render
+from wce_mjx import blocks, mjwarp, render
 from wce_mjx.blocks import wrap_yaw
 from wce_mjx.config import ConfigError, EnvConfig
 from wce_mjx.replay import Transition
@@ -315,7 +315,6 @@ class GraspEnv:
         self._mj_models = models
         self._warp = None  # impl="warp": the MuJoCo Warp model and its Data (wce_mjx.mjwarp)
         if config.impl == "warp":
-            from wce_mjx import mjwarp
             self._warp = mjwarp.WarpWorld(models, config, make_xml(objs.ids[0], config),
                                           [b.parts for b in objs.blocks])
             self.mx = self._warp.mx
@@ -494,7 +493,6 @@ class GraspEnv:
         """fn(*args, d0) per world on MuJoCo Warp, d0's contact pool sized to the call's
         worlds (`mjwarp.pooled`; one per name)."""
         if name not in self._pooled:
-            from wce_mjx import mjwarp
             self._pooled[name] = mjwarp.pooled(fn, self._warp.data)
         return self._pooled[name](*args)
 

@@ -50,7 +50,20 @@ from typing import Any
 import jax
 import numpy as np
 
-from wce_mjx import ablate, blocks, checkpoints, cli, evaluate, figures, rollout, runs, train
+from wce_mjx import (
+    ablate,
+    blocks,
+    checkpoints,
+    cli,
+    evaluate,
+    evaluator,
+    figures,
+    params,
+    report,
+    runs,
+    stats,
+    train,
+)
 from wce_mjx.config import ConfigError, EvalConfig, TrainConfig
 
 STAGES = ("ddpg", "table1", "ablation", "figures", "sl", "table1_sl", "export")
@@ -217,18 +230,16 @@ class Evaluation:
 
     def __init__(self, plan: Plan):
         self.plan = plan
-        self.env, _, params, _ = evaluate.load(str(plan.run_dir), plan.eval_objects)
-        self.params = params
-        self.nets = params["nets"]
-        self.ev = rollout.Evaluator(self.env, self.nets, params, plan.eval)
-        self.episodes = rollout.make_episodes(self.env, plan.eval)
+        self.env, self.nets, self.params, _ = evaluate.load(str(plan.run_dir), plan.eval_objects)
+        self.ev = evaluator.Evaluator(self.env, self.nets, self.params, plan.eval)
+        self.episodes = evaluator.make_episodes(self.env, plan.eval)
         # one grasp program for every approach and seed: fixed, padded chunks
-        self.chunk = rollout.grasp_batch(plan.eval.grasp_chunk)
+        self.chunk = evaluator.grasp_batch(plan.eval.grasp_chunk)
         self._grasp = jax.jit(jax.vmap(self.env.grasp))
 
     def reload(self) -> None:
         """The run's newest parameters (after a training stage)."""
-        self.params = train.load_params(self.plan.run_dir)
+        self.params = params.load(self.plan.run_dir)
         self.ev.params = self.params
 
     def run(self, names: tuple[str, ...], state: EvalState,
@@ -354,7 +365,7 @@ class Reproduction:
         return self._train("sl")
 
     def stage_export(self) -> dict[str, Any]:
-        return {"export": str(train.export_params(self.plan.run_dir))}
+        return {"export": str(params.export(self.plan.run_dir))}
 
     def _evaluate(self, tag: str, names: tuple[str, ...], reuse: dict[str, np.ndarray]
                   ) -> tuple[dict[str, np.ndarray], dict[str, Any], Evaluation, float]:
@@ -365,15 +376,15 @@ class Reproduction:
         rewards = {**ev.run(todo, state, lambda m: self.log(f"{tag}: {m}")),
                    **{k: v for k, v in reuse.items() if k in names}}
         rewards = {n: rewards[n] for n in names} | {"_block_ids": ev.episodes.block_ids}
-        summary = evaluate.summarise(rewards, objects=ev.env.objects)
+        summary = stats.summarise(rewards, objects=ev.env.objects)
         return rewards, summary, ev, time.time() - t0
 
     def _table1(self, names: tuple[str, ...]) -> dict[str, Any]:
         rewards, summary, ev, wall = self._evaluate("table1", names, {})
-        meta = evaluate.meta_for(self.plan.run_dir, self.plan.eval, int(rewards["DDPG"].shape[0]),
+        meta = report.meta_for(self.plan.run_dir, self.plan.eval, int(rewards["DDPG"].shape[0]),
                                  wall, ev.params.get("trained"))
-        md = evaluate.table1_markdown(summary, meta)
-        evaluate.write_results(self.plan.out, "table1", summary, meta, md, rewards)
+        md = report.table1_markdown(summary, meta)
+        report.write_results(self.plan.out, "table1", summary, meta, md, rewards)
         print(md, flush=True)
         return {"approaches": list(names), "episodes": int(len(ev.episodes.block_ids))}
 
@@ -385,19 +396,19 @@ class Reproduction:
         return self._table1(evaluate.APPROACHES)
 
     def stage_ablation(self) -> dict[str, Any]:
-        table1 = runs.load_outcomes(self.plan.out / "table1_outcomes.npz")
+        table1 = report.load_outcomes(self.plan.out / "table1_outcomes.npz")
         reuse = {k: table1[k].astype(np.float32) for k in ablate.VARIANTS if k in table1}
         rewards, summary, ev, wall = self._evaluate("ablation", ablate.VARIANTS, reuse)
-        meta = evaluate.meta_for(self.plan.run_dir, self.plan.eval,
+        meta = report.meta_for(self.plan.run_dir, self.plan.eval,
                                  int(rewards[ablate.VARIANTS[0]].shape[0]), wall,
                                  ev.params.get("trained"))
-        md = ablate.markdown(summary, meta)
-        evaluate.write_results(self.plan.out, "ablation", summary, meta, md, rewards)
-        rates = ablate.per_block_rates(rewards, ev.env.objects)
+        md = report.ablation_markdown(summary, meta)
+        report.write_results(self.plan.out, "ablation", summary, meta, md, rewards)
+        rates = stats.per_block_rates(rewards, ev.env.objects)
         r = self.plan.eval.search.iterations
         for split, name, title in ablate.FIGURES:
             if split in summary["splits"]:
-                ablate.plot(rates, split, self.plan.out / name, f"{title} (R = {r})",
+                figures.ablation_bars(rates, split, self.plan.out / name, f"{title} (R = {r})",
                             ev.env.objects)
         print(md, flush=True)
         return {"reused_from_table1": sorted(reuse)}
