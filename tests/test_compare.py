@@ -118,6 +118,26 @@ def test_run_succeeding_where_reference_fails(tmp_path):
     assert t["diff_seed_min"] == t["diff_seed_max"] == pytest.approx(k / n)
 
 
+def test_same_approach_pairing(tmp_path):
+    """paired_same pairs a run's DDPG with the reference's DDPG, not with its DDPG-WCE."""
+    ref = rewards(1)
+    ref["DDPG"][:] = 0.0
+    ref["DDPG-WCE"][:] = 1.0
+    run = rewards(1, seed=1)
+    run["DDPG"][:] = 0.0
+    run["DDPG"][:, np.flatnonzero(~TEST)[:3]] = 1.0  # the run's actor: 3 training episodes
+    a, b = make_run(tmp_path / "a", ref), make_run(tmp_path / "b", run)
+    assert compare.main([f"default={a}", f"arm={b}", "--out", str(tmp_path / "out")]) == 0
+    m = json.loads((tmp_path / "out" / "modes.json").read_text())
+    same = m["paired_same"]["train"]["arm"]["DDPG"]
+    assert (same["run_only"], same["ref_only"]) == (3, 0)
+    assert same["diff"] == pytest.approx(3 / int((~TEST).sum()))
+    against_wce = m["paired"]["train"]["arm"]["DDPG"]
+    assert against_wce["ref_only"] == int((~TEST).sum()) - 3
+    assert "default" not in m["paired_same"]["train"]  # the reference against itself
+    assert "same approach, training blocks" in (tmp_path / "out" / "modes.md").read_text()
+
+
 @pytest.mark.parametrize("what", ["episodes", "placement_seed", "seeds", "block_ids", "env"])
 def test_unpairable_runs_are_rejected(tmp_path, capsys, what):
     a = make_run(tmp_path / "a", rewards())

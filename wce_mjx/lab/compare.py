@@ -9,11 +9,13 @@ another. Writes into --out:
 - modes.md / modes.json: per run and approach, train and test success: the mean over seeds,
   the paper's 95% interval (`evaluate.ci95`, n = episodes of the split for one seed) and
   [min, max] over seeds. Paired against the reference run's DDPG-WCE (same placement, same
-  seed index): the exact McNemar test (`evaluate.mcnemar_exact`) of each run's DDPG-WCE and
-  DDPG, and the difference in success rate with a 95% normal (Wald) interval on the
-  per-episode paired differences d = run - reference in {-1, 0, 1}, pooled over all seeds'
-  episodes: mean(d) +- 1.96 sd(d) / sqrt(n). It measures placement-to-placement noise for
-  these trained agents; the per-seed differences' [min, max] shows the seed spread.
+  seed index; "paired"), and each run's DDPG and DDPG-WCE against the reference's same
+  approach ("paired_same": is the actor, or the search, better than the reference's?):
+  the exact McNemar test (`evaluate.mcnemar_exact`), and the difference in success rate
+  with a 95% normal (Wald) interval on the per-episode paired differences
+  d = run - reference in {-1, 0, 1}, pooled over all seeds' episodes: mean(d) +- 1.96 sd(d)
+  / sqrt(n). It measures placement-to-placement noise for these trained agents; the
+  per-seed differences' [min, max] shows the seed spread.
 - curves.csv / curves.png: the progress evaluations of metrics.jsonl (phase "eval":
   actor_success, wce_success on held-out placements of the training blocks): mean, min and
   max over seeds, one row per (run, iteration); two panels (actor alone, DDPG-WCE).
@@ -145,7 +147,8 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {"reference": ref["label"],
                            "paired_against": f"{ref['label']} DDPG-WCE",
                            "eval_config": ref["meta"]["eval_config"], "runs": {},
-                           "paired": {"train": {}, "test": {}}}
+                           "paired": {"train": {}, "test": {}},
+                           "paired_same": {"train": {}, "test": {}}}
     for r in runs:
         names = [k for k in r["outcomes"] if not k.startswith("_")]
         out["runs"][r["label"]] = {
@@ -161,6 +164,10 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
             out["paired"][split][r["label"]] = {
                 a: paired(r["outcomes"][a][:, m], base) for a in PAIRED
                 if a in r["outcomes"] and not (r is ref and a == "DDPG-WCE")}
+            if r is not ref:
+                out["paired_same"][split][r["label"]] = {
+                    a: paired(r["outcomes"][a][:, m], ref["outcomes"][a][:, m])
+                    for a in PAIRED if a in r["outcomes"] and a in ref["outcomes"]}
     return out
 
 
@@ -191,6 +198,20 @@ def modes_markdown(m: dict[str, Any]) -> str:
                      f"[{100 * x['seed_min']:.1f}, {100 * x['seed_max']:.1f}]" for x in (tr, te)]
             lines.append(f"| {label} | {mode} | {a} | {len(tr['per_seed'])} | {cells[0]} | "
                          f"{cells[1]} |")
+    for split, title in (("train", "training blocks"), ("test", "test blocks")):
+        if not m.get("paired_same", {}).get(split):
+            continue
+        lines += ["", f"## Paired against {m['reference']}'s same approach, {title}", "",
+                  "Each run's DDPG against the reference's DDPG, its DDPG-WCE against the "
+                  "reference's DDPG-WCE (same placement, same seed index); columns as below.",
+                  "", "| Run | Approach | Run only | Reference only | p | Difference (pp) |",
+                  "|---|---|---|---|---|---|"]
+        for label, per in m["paired_same"][split].items():
+            for a, t in per.items():
+                lo, hi = t["diff_ci95"]
+                lines.append(f"| {label} | {a} | {t['run_only']} | {t['ref_only']} | "
+                             f"{t['p_value']:.3g} | {pct(t['diff'])} [{pct(lo)}, {pct(hi)}] "
+                             f"(seeds {pct(t['diff_seed_min'])} to {pct(t['diff_seed_max'])}) |")
     for split, title in (("test", "test blocks"), ("train", "training blocks")):
         lines += ["", f"## Paired against {m['paired_against']}, {title}", "",
                   "Exact McNemar test on the discordant episode pairs (same placement, same seed "
