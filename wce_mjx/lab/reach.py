@@ -56,6 +56,7 @@ WIDE_VAR = 1.0 / 3.0  # variance of U[-1, 1]: a CE start that covers the action 
 ARGMAX_K = (256, 1024)
 WIDE_LABEL = "CE, workspace-wide init (sigma^2 = {v:.3g})"
 ARGMAX_LABEL = "critic's best of {k} uniform"
+RECOMPUTED = "CE (recomputed)"
 
 
 class ReachError(ValueError):
@@ -199,7 +200,7 @@ def new_rows(env: GraspEnv, cfg: EvalConfig, episodes: rollout.Episodes, params:
              ) -> dict[str, np.ndarray]:
     """Outcomes [S, E] of the rows evaluated here (module docstring), on `episodes`."""
     ev = rollout.Evaluator(env, nets, params, cfg)
-    out = {"CE (recomputed)": ev.outcomes(ev.actions("CE", episodes), episodes)}
+    out = {RECOMPUTED: ev.outcomes(ev.actions("CE", episodes), episodes)}
     for v in wide_vars:
         wcfg = dataclasses.replace(cfg, search=dataclasses.replace(cfg.search, init_var=v))
         wev = rollout.Evaluator(env, nets, params, wcfg)
@@ -254,6 +255,8 @@ def plot(report: dict[str, Any], path: Path) -> None:
     sigma = report["meta"]["ce_init_sigma_m"]
     for ax, split in zip(axes[0], splits, strict=True):
         for label, per in report["rows"].items():
+            if label == RECOMPUTED:  # a check of the placements, drawn over CE's own line
+                continue
             bins = [b for b in per[split]["bins"] if b["episodes"]]
             x = [50 * (b["lo_m"] + b["hi_m"]) for b in bins]
             y = np.array([b["rate"] for b in bins])
@@ -338,8 +341,8 @@ def main(argv: list[str] | None = None) -> int:
         if params["config"].env != env.config:
             parser.error(f"--run {args.run}: its env config differs from the evaluation's")
         extra = new_rows(env, cfg, episodes, params, nets, wide, ks, jax.random.PRNGKey(args.seed))
-        if "CE" in rows and rows["CE"].shape == extra["CE (recomputed)"].shape:
-            same = int(np.sum(rows["CE"] == extra["CE (recomputed)"]))
+        if "CE" in rows and rows["CE"].shape == extra[RECOMPUTED].shape:
+            same = int(np.sum(rows["CE"] == extra[RECOMPUTED]))
             report_meta["ce_recomputed_agreement"] = {"same": same,
                                                       "episodes": int(rows["CE"].size)}
         rows.update(extra)
