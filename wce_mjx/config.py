@@ -122,6 +122,10 @@ class NetworkConfig:
     # softmax over a fully convolutional map (fmap_strides), each channel read out as where
     # its feature is, in action coordinates (Levine et al., 2016)
     actor: str = "paper"
+    # the actor's conv trunk ("paper" and "coord"): its stride per conv layer; () = `stride`
+    # for every layer (the paper). At 32 px, 2,2,1,1 gives the 8 x 8 map that the paper's
+    # strides give a 128 px image (the paper's strides leave 2 x 2 at 32 px).
+    actor_strides: tuple[int, ...] = ()
     crop_m: float = 0.24  # glimpse / fmap: side of the square around the grasp, m
     crop_px: int = 40  # glimpse: samples per side (40 ~ the 128 px image's own resolution)
     crop_z: float = 0.05  # height of the plane the crop is projected from (block tops), m
@@ -162,6 +166,14 @@ class NetworkConfig:
                f"must be one stride >= 1 per conv layer ({len(self.channels)}), "
                f"got {self.fmap_strides}")
         _check(self.patch_px >= 1, f"{prefix}.patch_px", f"must be >= 1, got {self.patch_px}")
+        _check(not self.actor_strides or (len(self.actor_strides) == len(self.channels)
+                                          and all(s >= 1 for s in self.actor_strides)),
+               f"{prefix}.actor_strides",
+               f"must be empty (stride for every layer) or one stride >= 1 per conv layer "
+               f"({len(self.channels)}), got {self.actor_strides}")
+        _check(not self.actor_strides or self.actor in ("paper", "coord"),
+               f"{prefix}.actor_strides", f"applies to the paper and coord actors, not "
+               f"{self.actor!r} (whose trunk takes fmap_strides)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,6 +256,13 @@ class DDPGConfig:
     search_in_training: str = "off"
     distill_weight: float = 1.0
     train_search: SearchConfig = SearchConfig()  # the search used inside training (DDPG-WCE)
+    # Shift augmentation that respects the action (`wce_mjx.augment`; 0 = off, the paper):
+    # each sampled replay image moved by up to this many whole pixels per axis (the block kept
+    # in the workspace), for the actor's loss (the actor and critic see the moved image), and
+    # separately for the critic's loss (the stored action moved by the same metric offset,
+    # the reward kept). Needs a task with `augment` (the grasp task).
+    actor_shift_px: int = 0
+    critic_shift_px: int = 0
 
     def validate(self, prefix: str = "ddpg") -> None:
         _check(self.actor_objective in ("logit", "probability"), f"{prefix}.actor_objective",
@@ -257,6 +276,10 @@ class DDPGConfig:
         _check(self.distill_weight >= 0 and math.isfinite(self.distill_weight),
                f"{prefix}.distill_weight", f"must be finite and >= 0, got {self.distill_weight}")
         self.train_search.validate(f"{prefix}.train_search")
+        for name in ("actor_shift_px", "critic_shift_px"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+                   f"{prefix}.{name}", f"must be an integer >= 0 (pixels), got {v!r}")
         for name in ("iterations", "batch_size", "buffer_size", "prefill", "num_envs",
                      "per_beta_iters", "eps_iters", "sigma_iters"):
             v = getattr(self, name)

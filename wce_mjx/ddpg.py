@@ -24,6 +24,10 @@ Choices where the paper is silent (also in README):
   (started from the actor's) with exploration on top; "distill" adds
   distill_weight * |actor(s) - WCE(s)|^2 to the actor's loss on the sampled replay states, WCE
   run over the just-updated critic from the actor's action; "both" does both.
+- Shift augmentation (`actor_shift_px`, `critic_shift_px`; 0 = the paper, nothing traced):
+  the critic's loss on the sampled batch moved by the task's `augment` (image and stored
+  action together, reward kept), the actor's loss (and a distill target) on the batch's
+  images moved by it, with independent shifts; TD targets and priorities as without.
 - Exploration (paper): with probability eps, a ~ N(actor(s), sigma^2); if any
   non-periodic coordinate leaves [-1, 1] the whole action is redrawn uniformly; periodic
   coordinates (the grasp yaw) are wrapped instead, since yaw -1 and +1 are the same grasp.
@@ -65,6 +69,9 @@ class Task(Protocol):
 
     def step(self, carry: Any, obs: jax.Array, action: jax.Array,
              key: chex.PRNGKey) -> tuple[Any, Transition]: ...
+
+    # optional, for DDPGConfig.actor_shift_px / critic_shift_px (`wce_mjx.augment`):
+    # augment(key, obs [B, ...], action [B, d], max_px, keep_action=True) -> (obs, action)
 
 
 # ----------------------------------------------------------------------------- schedules
@@ -262,15 +269,24 @@ class Trainer:
         idx, batch, weights = replay_lib.sample(replay, key, cfg.batch_size, cfg.per_alpha,
                                                 beta, cfg.positive_share)
         y = self.td_target(agent, batch)
+        c_batch = batch
+        if cfg.critic_shift_px:  # a Python constant: off traces nothing
+            obs_c, act_c = self.task.augment(jax.random.fold_in(key, 2), batch.obs,
+                                             batch.action, cfg.critic_shift_px)
+            c_batch = batch.replace(obs=obs_c, action=act_c)
         (c_loss, (q, td)), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
-            agent.critic, batch, y, weights)
+            agent.critic, c_batch, y, weights)
         c_upd, critic_opt = self.critic_tx.update(c_grad, agent.critic_opt, agent.critic)
         critic = optax.apply_updates(agent.critic, c_upd)
+        obs_a = batch.obs
+        if cfg.actor_shift_px:  # the actor's states moved; no stored action to keep inside
+            obs_a, _ = self.task.augment(jax.random.fold_in(key, 3), batch.obs, batch.action,
+                                         cfg.actor_shift_px, keep_action=False)
         target = None
         if cfg.search_in_training in ("distill", "both"):
-            start = self.nets.actor(agent.actor, batch.obs)
-            target = self.searched(critic, batch.obs, start, jax.random.fold_in(key, 1))
-        a_loss, a_grad = jax.value_and_grad(self.actor_loss)(agent.actor, critic, batch.obs,
+            start = self.nets.actor(agent.actor, obs_a)
+            target = self.searched(critic, obs_a, start, jax.random.fold_in(key, 1))
+        a_loss, a_grad = jax.value_and_grad(self.actor_loss)(agent.actor, critic, obs_a,
                                                              target)
         a_upd, actor_opt = self.actor_tx.update(a_grad, agent.actor_opt, agent.actor)
         actor = optax.apply_updates(agent.actor, a_upd)
@@ -285,8 +301,7 @@ class Trainer:
                    # mean reward of the minibatch: for grasping, its share of successes
                    "batch_reward": jnp.mean(batch.reward)}
         if target is not None:
-            metrics["distill_loss"] = self.distill_loss(self.nets.actor(actor, batch.obs),
-                                                        target)
+            metrics["distill_loss"] = self.distill_loss(self.nets.actor(actor, obs_a), target)
         return agent, replay, metrics
 
     # --- collection
@@ -401,5 +416,9 @@ def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
                          f"the task (obs {task.obs_shape}, action {task.action_dim})")
     if nets.critic_output != task.critic_output:
         raise ValueError(f"critic_output {nets.critic_output!r} != task's {task.critic_output!r}")
+    if (cfg.actor_shift_px or cfg.critic_shift_px) and not hasattr(task, "augment"):
+        raise ValueError(f"ddpg.actor_shift_px / critic_shift_px: the task "
+                         f"{type(task).__name__} has no augment(key, obs, action, max_px) "
+                         f"(shift augmentation needs an image task that knows its camera)")
     return Trainer(cfg=cfg, nets=nets, task=task, actor_tx=adam_l2(cfg.actor_lr, cfg.l2),
                    critic_tx=adam_l2(cfg.critic_lr, cfg.l2))

@@ -79,7 +79,7 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mujoco-mjx prints "Failed to import warp"
     from mujoco import mjx  # twice on import; the JAX implementation used here needs no warp
 
-from wce_mjx import blocks, render
+from wce_mjx import augment, blocks, render
 from wce_mjx.blocks import wrap_yaw
 from wce_mjx.config import ConfigError, EnvConfig
 from wce_mjx.replay import Transition
@@ -641,6 +641,11 @@ class GraspTask:
 
     def observe(self, carry: Any) -> jax.Array:
         return jax.vmap(self.env.observe)(carry)
+
+    def augment(self, key: chex.PRNGKey, obs: jax.Array, action: jax.Array, max_px: int,
+                keep_action: bool = True) -> tuple[jax.Array, jax.Array]:
+        """(obs, action) moved together by up to max_px whole pixels (`wce_mjx.augment`)."""
+        return augment.augment(key, obs, action, max_px, self.env.config, keep_action)
 
     def step(self, carry: Any, obs: jax.Array, action: jax.Array,
              key: chex.PRNGKey) -> tuple[Any, Transition]:

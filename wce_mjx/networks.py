@@ -16,7 +16,9 @@ sampled action only what depends on the action. The critics (`NetworkConfig.crit
   (`GlimpseHead`). Q depends only on what lies between the fingers, as the physics does.
 - "fmap": features = a conv feature map [H, W, C] (`MapTrunk`, strides fmap_strides); the
   head samples a turned patch_px x patch_px patch of it at the grasp, then FC (`PatchHead`).
-The actor is the paper's (`actor="paper"`), the paper's with two CoordConv channels
+The actor is the paper's (`actor="paper"`; `actor_strides` sets its trunk's stride per
+layer, e.g. 2,2,1,1 keeps a 32 px image's 8 x 8 map, the map the paper's 128 px image
+gives its actor), the paper's with two CoordConv channels
 (`actor="coord"`: the action coordinates (x, y) of the table point under each pixel), or a
 spatial-softmax actor (`actor="spatial"`: a fully convolutional map, each channel's expected
 position in action coordinates, then the FC layers).
@@ -129,6 +131,7 @@ class ConvTrunk(nn.Module):
     dtype: Any = jnp.float32
     conv_grad: str = "explicit"  # NetworkConfig.conv_grad
     coords: EnvConfig | None = None  # CoordConv: append action_coords(coords) as 2 channels
+    strides: Sequence[int] = ()  # one stride per conv layer; () = `stride` for every layer
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -136,11 +139,12 @@ class ConvTrunk(nn.Module):
         if self.coords is not None:
             xy = jnp.asarray(action_coords(self.coords), self.dtype)
             x = jnp.concatenate([x, jnp.broadcast_to(xy, (*x.shape[:-1], 2))], axis=-1)
-        for c, k in zip(self.channels, self.kernels, strict=True):
+        strides = tuple(self.strides) or (self.stride,) * len(self.channels)
+        for c, k, st in zip(self.channels, self.kernels, strides, strict=True):
             if self.conv_grad == "explicit":
-                x = Conv(c, k, self.stride, self.dtype)(x)
+                x = Conv(c, k, st, self.dtype)(x)
             else:
-                x = nn.Conv(c, (k, k), strides=(self.stride, self.stride), padding="SAME",
+                x = nn.Conv(c, (k, k), strides=(st, st), padding="SAME",
                             dtype=self.dtype, param_dtype=jnp.float32)(x)
             x = nn.relu(x)
         return x.reshape(x.shape[:-3] + (-1,)).astype(jnp.float32)
@@ -520,7 +524,8 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
                                            dtype, config.conv_grad)
     elif len(obs_shape) == 3:
         trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                          config.conv_grad, env if config.actor == "coord" else None)
+                          config.conv_grad, env if config.actor == "coord" else None,
+                          tuple(config.actor_strides))
         paper_trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
                                 config.conv_grad)
     elif len(obs_shape) == 1:
