@@ -165,6 +165,21 @@ def test_unpairable_runs_are_rejected(tmp_path, capsys, what):
     assert not out.exists()  # nothing written
 
 
+def test_a_config_written_before_an_env_field_pairs_at_its_default(tmp_path):
+    """A run whose config.json predates env.objects was trained on the catalog, as one
+    with objects "" is: they pair; a different object set does not."""
+    a = make_run(tmp_path / "a", rewards())
+    b = make_run(tmp_path / "b", rewards())
+    cfg = json.loads((b / "config.json").read_text())
+    del cfg["env"]["objects"]
+    (b / "config.json").write_text(json.dumps(cfg))
+    assert compare.main([f"off={a}", f"old={b}", "--out", str(tmp_path / "out")]) == 0
+    cfg["env"]["objects"] = "assets/novel.json"
+    (b / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(SystemExit):
+        compare.main([f"off={a}", f"old={b}", "--out", str(tmp_path / "out2")])
+
+
 def test_curves_one_row_per_mode_and_iteration(tmp_path):
     r = rewards()
     la = metrics_lines(2, 40, 10, 2.0, evals={20: [0.2, 0.4], 40: [0.6, 1.0]})

@@ -99,7 +99,7 @@ def check_pairable(runs: list[dict[str, Any]]) -> None:
                 f"({', '.join(f'{k}: {a.get(k)} vs {b.get(k)}' for k in diff)}): its episodes "
                 f"do not pair up; re-evaluate with the same wce_mjx.evaluate flags")
         if ref["config"] is not None and r["config"] is not None \
-                and ref["config"]["env"] != r["config"]["env"]:
+                and _env(ref) != _env(r):
             raise CompareError(f"{r['label']} and {ref['label']} were trained with different env "
                                f"configs (config.json 'env'): the placements differ")
         ia, ib = ref["outcomes"]["_block_ids"], r["outcomes"]["_block_ids"]
@@ -169,6 +169,12 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
                     a: paired(r["outcomes"][a][:, m], ref["outcomes"][a][:, m])
                     for a in PAIRED if a in r["outcomes"] and a in ref["outcomes"]}
     return out
+
+
+def _env(run: dict[str, Any]) -> Any:
+    """The run's EnvConfig from its config.json, fields it predates at their defaults (as
+    the run was trained: `runs.load_config`)."""
+    return runs.load_config(Path(run["metrics"]).parent).env
 
 
 def _train_field(run: dict[str, Any], key: str) -> Any:
