@@ -12,9 +12,12 @@ project's own commands:
   python -m wce_mjx.evaluate  (DDPG, CE = the critic alone, DDPG-WCE; 20 episodes per block
                                on Table I's placements: 140 training, 220 test episodes)
 
-and writes learning_check.{md,json} under --out: per arm the critic's AUC, the success of
-the actor, of the critic alone and of DDPG-WCE on training and test blocks, the collected-
-grasp success of the last 1,600 iterations and the training wall-clock; each arm's folder
+(plus SL for the arms that train it: `sl`, `sl-12800`, whose DDPG is cut to 640 iterations,
+DDPG_ITERATIONS) and writes learning_check.{md,json} under --out: per arm the critic's AUC,
+the last progress evaluation's actor on held-out placements (the numbers to select arms on
+are its training blocks'), the success of the actor, of the critic alone, of DDPG-WCE (and
+SL) on Table I's training and test placements, the collected-grasp success of the second
+half of the iterations and the training wall-clock; each arm's folder
 keeps its Table I files and metrics.jsonl, so `python -m wce_mjx.lab.compare` pairs arms
 episode by episode (same placements).
 
@@ -49,6 +52,8 @@ SMALL = ["--preset", "smoke", "--train_sl", "false", "--env.camera.fovy_deg", "2
          "--sl.iterations", "320", "--eval_episodes", "20", "--eval_auc_grasps", "1000"]
 G16 = ["--net.critic", "glimpse", "--net.crop_px", "16"]  # 16 samples over 24 cm: the 32 px
 PROB = ["--ddpg.actor_objective", "probability"]  # image's own resolution; the old objective
+DISTILL_LITE = ["--ddpg.search_in_training", "distill", "--ddpg.train_search.population", "16",
+                "--ddpg.train_search.iterations", "2"]
 ARMS: dict[str, list[str]] = {  # arm -> its own flags
     "default": G16,  # the defaults: glimpse critic, the actor ascends the logit
     "glimpse-logit": [*G16, "--ddpg.actor_objective", "logit"],  # the same, said explicitly
@@ -67,15 +72,37 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
        for m in ("explore", "distill", "both")},
     # distill with a search 5.7x cheaper (34 critic evaluations a state instead of 195), so
     # that a CPU runs it in ~20 minutes: a proxy for "distill", not the same arm
-    "search-distill-lite": [*G16, "--ddpg.search_in_training", "distill",
-                            "--ddpg.train_search.population", "16",
-                            "--ddpg.train_search.iterations", "2"],
+    "search-distill-lite": [*G16, *DISTILL_LITE],
+    # SL (the paper's supervised baseline): as many SL iterations as the other arms' DDPG, at
+    # the check's batch 32 (the paper: 50,000 of each at batch 256); its DDPG is cut short
+    # (DDPG_ITERATIONS: SL does not depend on it, evaluate only needs a run to read)
+    "sl": [*G16, "--train_sl", "true", "--sl.iterations", "3200"],
+    "sl-12800": [*G16, "--train_sl", "true", "--sl.iterations", "12800"],
+    # issue 28, the actor's generalisation gap, each beside "default":
+    # the replay's images moved by up to 6 whole pixels (8 cm) with the action moved by the
+    # same metres (wce_mjx.augment), for the actor's loss / separately for the critic's
+    "aug-actor": [*G16, "--ddpg.actor_shift_px", "6"],
+    "aug-critic": [*G16, "--ddpg.critic_shift_px", "6"],
+    # the actor's trunk keeps an 8 x 8 map at 32 px (the map the paper's strides give a 128 px
+    # image; the paper's strides leave 2 x 2 at 32 px)
+    "actor-s2211": [*G16, "--net.actor_strides", "2,2,1,1"],
+    # search-distill-lite with distill_weight 10 (at 1 the distill term's gradient is small
+    # beside the logit objective's)
+    "search-distill-lite-w10": [*G16, *DISTILL_LITE, "--ddpg.distill_weight", "10"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
+DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
+
+
+def trains_sl(flags: list[str]) -> bool:
+    """Whether an arm's flags turn the SL phase on (SMALL turns it off)."""
+    on = [flags[i + 1] for i in range(len(flags) - 1) if flags[i] == "--train_sl"]
+    return bool(on) and on[-1].lower() in ("true", "1", "yes")
 
 
 def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dict[str, Any]:
     """Train and evaluate one arm (or read its finished result) -> its table row."""
+    iterations = DDPG_ITERATIONS.get(arm, iterations)
     name = f"check-{arm}-s{seed}"
     res = out / name
     row_path = res / "row.json"
@@ -90,8 +117,9 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
                     "--ddpg.iterations", str(iterations), "--eval_every", str(iterations // 2),
                     "--run_name", name], check=True, cwd=ROOT)
     train_s = time.time() - t0
+    approaches = ("SL", *APPROACHES) if trains_sl(ARMS[arm]) else APPROACHES
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
-                    "--approaches", ",".join(APPROACHES), "--out", str(res)], check=True,
+                    "--approaches", ",".join(approaches), "--out", str(res)], check=True,
                    cwd=ROOT)
     for f in ("metrics.jsonl", "config.json"):  # for wce_mjx.lab.compare
         shutil.copy(run_dir / f, res / f)
@@ -103,7 +131,7 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
            "critic_auc": evals[-1].get("critic_auc"), "progress_evals": evals,
            "collected_success_2nd_half": sum(r["explore_reward"] for r in last) / len(last),
            "train_wall_s": train_s}
-    for a in APPROACHES:
+    for a in approaches:
         for split in ("train", "test"):
             row[f"{a}_{split}"] = table["splits"][split][a]["rate"]
     res.mkdir(parents=True, exist_ok=True)
@@ -119,15 +147,23 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
              "episodes; a 95% interval is about +-8 points at 50%). Critic AUC: held-out ROC "
              "AUC on 1,000 uniform random grasps of the training blocks (0.5 = chance). CE is "
              "the critic alone (search from the middle of the box).", "",
-             "| arm | seed | iterations | critic AUC | DDPG train / test | CE train / test | "
-             "DDPG-WCE train / test | collected success, 2nd half | train wall-clock |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Actor, held out: the last progress evaluation's actor alone on 20 other held-out "
+             "placements per block (train / test blocks; the placements to select arms on are "
+             "the training blocks'). SL: only arms that train it.", "",
+             "| arm | seed | iterations | critic AUC | actor, held out train / test | "
+             "DDPG train / test | CE train / test | DDPG-WCE train / test | SL train / test | "
+             "collected success, 2nd half | train wall-clock |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         auc = "-" if r["critic_auc"] is None else f"{r['critic_auc']:.3f}"
+        last = r["progress_evals"][-1] if r.get("progress_evals") else {}
+        held = (f"{pct(last['actor_success'])} / {pct(last['test_actor_success'])}"
+                if "test_actor_success" in last else "-")
+        sl = f"{pct(r['SL_train'])} / {pct(r['SL_test'])}" if "SL_train" in r else "-"
         lines.append(
-            f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | "
+            f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | {held} | "
             + " | ".join(f"{pct(r[f'{a}_train'])} / {pct(r[f'{a}_test'])}" for a in APPROACHES)
-            + f" | {pct(r['collected_success_2nd_half'])} | {r['train_wall_s']:.0f} s |")
+            + f" | {sl} | {pct(r['collected_success_2nd_half'])} | {r['train_wall_s']:.0f} s |")
     flags = {r["arm"]: " ".join(r["flags"]) for r in rows}
     lines += ["", "Each arm's own flags (on top of the shared small run):", ""]
     lines += [f"- {arm}: `{f}`" for arm, f in flags.items()]
