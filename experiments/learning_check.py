@@ -51,40 +51,44 @@ G16 = ["--net.critic", "glimpse", "--net.crop_px", "16"]  # 16 samples over 24 c
 PROB = ["--ddpg.actor_objective", "probability"]  # image's own resolution; the old objective
 DISTILL_LITE = ["--ddpg.search_in_training", "distill", "--ddpg.train_search.population", "16",
                 "--ddpg.train_search.iterations", "2"]
+# the defaults before the actor's shift augmentation became one (ddpg.actor_shift_m 0.08):
+# the arms measured before it carry this, so that their flags still give their configs
+NOSHIFT = ["--ddpg.actor_shift_m", "0"]
 ARMS: dict[str, list[str]] = {  # arm -> its own flags
-    "default": G16,  # the defaults: glimpse critic, the actor ascends the logit
-    "glimpse-logit": [*G16, "--ddpg.actor_objective", "logit"],  # the same, said explicitly
-    "glimpse-probability": [*G16, *PROB],
-    "paper": ["--net.critic", "paper", *PROB],  # the paper's networks and plain DDPG
-    "glimpse-coord": [*G16, "--net.actor", "coord", *PROB],
-    "coord": [*G16, "--net.actor", "coord"],  # the defaults with a CoordConv actor
-    "spatial": [*G16, "--net.actor", "spatial"],  # the defaults with a spatial-softmax actor
+    "default": G16,  # the defaults: glimpse critic, logit objective, the actor's 8 cm shifts
+    "aug-actor": [*G16, "--ddpg.actor_shift_m", "0.08"],  # the same, said explicitly
+    "no-shift": [*G16, *NOSHIFT],  # the defaults without the actor's shifts
+    "glimpse-logit": [*G16, *NOSHIFT, "--ddpg.actor_objective", "logit"],  # no-shift, explicit
+    "glimpse-probability": [*G16, *NOSHIFT, *PROB],
+    "paper": ["--net.critic", "paper", *NOSHIFT, *PROB],  # the paper's networks, plain DDPG
+    "glimpse-coord": [*G16, *NOSHIFT, "--net.actor", "coord", *PROB],
+    "coord": [*G16, *NOSHIFT, "--net.actor", "coord"],  # no-shift with a CoordConv actor
+    "spatial": [*G16, *NOSHIFT, "--net.actor", "spatial"],  # ... a spatial-softmax actor
     "fmap": ["--net.critic", "fmap", "--net.fmap_strides", "1,2,1,1", "--net.patch_px", "7",
-             *PROB],
+             *NOSHIFT, *PROB],
     "fmap-s1": ["--net.critic", "fmap", "--net.fmap_strides", "1,1,1,1", "--net.patch_px", "9",
-                *PROB],
-    # search inside training (the paper's future work), each beside "default" (mode off);
+                *NOSHIFT, *PROB],
+    # search inside training (the paper's future work), each beside "no-shift" (mode off);
     # explore is cheap on a CPU, distill and both run a search per update
-    **{f"search-{m}": [*G16, "--ddpg.search_in_training", m]
+    **{f"search-{m}": [*G16, *NOSHIFT, "--ddpg.search_in_training", m]
        for m in ("explore", "distill", "both")},
     # distill with a search 5.7x cheaper (34 critic evaluations a state instead of 195), so
     # that a CPU runs it in ~20 minutes: a proxy for "distill", not the same arm
-    "search-distill-lite": [*G16, *DISTILL_LITE],
+    "search-distill-lite": [*G16, *NOSHIFT, *DISTILL_LITE],
     # SL (the paper's supervised baseline): as many SL iterations as the other arms' DDPG, at
     # the check's batch 32 (the paper: 50,000 of each at batch 256); its DDPG is cut short
     # (DDPG_ITERATIONS: SL does not depend on it, evaluate only needs a run to read)
-    "sl": [*G16, "--train_sl", "true", "--sl.iterations", "3200"],
-    "sl-12800": [*G16, "--train_sl", "true", "--sl.iterations", "12800"],
-    # issue 28, the actor's generalisation gap, each beside "default":
-    # the replay's images moved by up to 6 whole pixels (8 cm) with the action moved by the
-    # same metres (wce_mjx.augment), for the actor's loss / separately for the critic's
-    "aug-actor": [*G16, "--ddpg.actor_shift_px", "6"],
-    "aug-critic": [*G16, "--ddpg.critic_shift_px", "6"],
-    # the actor's trunk keeps an 8 x 8 map at 32 px (the map the paper's strides give a 128 px
-    # image; the paper's strides leave 2 x 2 at 32 px)
+    "sl": [*G16, *NOSHIFT, "--train_sl", "true", "--sl.iterations", "3200"],
+    "sl-12800": [*G16, *NOSHIFT, "--train_sl", "true", "--sl.iterations", "12800"],
+    # the actor's generalisation gap: the replay's images moved by up to 8 cm (6 whole pixels
+    # here) with the action moved by the same metres (wce_mjx.augment), for the actor's loss
+    # (aug-actor, now the default) / separately for the critic's (aug-critic, beside no-shift)
+    "aug-critic": [*G16, *NOSHIFT, "--ddpg.critic_shift_m", "0.08"],
+    # on top of the default: the actor's trunk keeps an 8 x 8 map at 32 px (the map the
+    # paper's strides give a 128 px image; the paper's strides leave 2 x 2 at 32 px)
     "actor-s2211": [*G16, "--net.actor_strides", "2,2,1,1"],
-    # search-distill-lite with distill_weight 10 (at 1 the distill term's gradient is small
-    # beside the logit objective's)
+    # on top of the default: search-distill-lite with distill_weight 10 (at 1 the distill
+    # term's gradient is small beside the logit objective's)
     "search-distill-lite-w10": [*G16, *DISTILL_LITE, "--ddpg.distill_weight", "10"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")

@@ -99,13 +99,14 @@ def test_trainer_update_with_shifts_and_bad_settings(env):
     cfg = tiny_cfg()
     task = GraspTask(GraspEnv(cfg.env))
     nets = make_networks(cfg.net, task.obs_shape, 3, "probability", cfg.env)
-    dcfg = dataclasses.replace(cfg.ddpg, actor_shift_px=3, critic_shift_px=2)
+    p = augment.pixel_size(cfg.env.camera)
+    dcfg = dataclasses.replace(cfg.ddpg, actor_shift_m=3 * p, critic_shift_m=2 * p)
     tr = ddpg.make_trainer(dcfg, nets, task)
     state = tr.init(jax.random.PRNGKey(0))
     agent, _, m = jax.jit(tr.update)(state.agent, state.replay, jax.random.PRNGKey(1),
                                      jnp.int32(0))
     assert np.isfinite(float(m["critic_loss"])) and np.isfinite(float(m["actor_loss"]))
-    plain = ddpg.make_trainer(cfg.ddpg, nets, task)
+    plain = ddpg.make_trainer(dataclasses.replace(cfg.ddpg, actor_shift_m=0.0), nets, task)
     agent0, _, _ = jax.jit(plain.update)(state.agent, state.replay, jax.random.PRNGKey(1),
                                          jnp.int32(0))
     diff = jax.tree_util.tree_map(lambda a, b: float(jnp.max(jnp.abs(a - b))), agent.actor,
@@ -115,10 +116,13 @@ def test_trainer_update_with_shifts_and_bad_settings(env):
         pt = PendulumTask()
         pn = make_networks(NetworkConfig(critic="paper"), pt.obs_shape, pt.action_dim,
                            pt.critic_output)
-        ddpg.make_trainer(DDPGConfig(actor_shift_px=1, num_envs=4, buffer_size=64, prefill=8,
+        ddpg.make_trainer(DDPGConfig(actor_shift_m=0.01, num_envs=4, buffer_size=64, prefill=8,
                                      batch_size=8), pn, pt)
-    with pytest.raises(ValueError, match="critic_shift_px"):
-        DDPGConfig(critic_shift_px=-1).validate()
+    with pytest.raises(ValueError, match="critic_shift_m"):
+        DDPGConfig(critic_shift_m=-0.01).validate()
+    with pytest.raises(ValueError, match="half a pixel"):  # would shift nothing
+        dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, actor_shift_m=0.4 * p)
+                            ).validate()
 
 
 def test_actor_strides_set_the_trunk_map():

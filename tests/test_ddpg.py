@@ -42,7 +42,7 @@ class SpotTask:
 
 
 SMALL = DDPGConfig(iterations=64, batch_size=16, buffer_size=64, prefill=16, num_envs=4,
-                   per_beta_iters=32, eps_iters=32, sigma_iters=32)
+                   per_beta_iters=32, eps_iters=32, sigma_iters=32, actor_shift_m=0.0)
 
 
 def _trainer(cfg=SMALL):
@@ -271,7 +271,8 @@ def test_pendulum_v1_gymnax():
     task = PendulumTask()
     cfg = DDPGConfig(iterations=6000, batch_size=128, buffer_size=50_000, prefill=1000,
                      num_envs=8, per_beta_iters=5000, eps_start=1.0, eps_end=1.0, eps_iters=5000,
-                     sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0)
+                     sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0,
+                     actor_shift_m=0.0)
     nets = make_networks(NetworkConfig(hidden=(256, 256), critic="paper"), task.obs_shape, 1,
                          "value")
     tr = ddpg.make_trainer(cfg, nets, task)

@@ -1,6 +1,6 @@
 """Shift augmentation that respects the action: the image moved by whole pixels, the grasp
-moved by the same metric offset (`DDPGConfig.actor_shift_px`, `critic_shift_px`; not in
-the paper).
+moved by the same metric offset (`DDPGConfig.actor_shift_m`, `critic_shift_m`, in metres,
+rounded to whole pixels by `shift_pixels`; not in the paper).
 
 The camera looks straight down (`wce_mjx.render`), so moving the image content by (dr, dc)
 whole pixels is, for everything on the table plane, exactly moving the world by
@@ -23,8 +23,6 @@ All functions are pure and traceable (obs [B, S, S, C] uint8, action [B, 3]).
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -35,7 +33,12 @@ from wce_mjx.config import CameraConfig, EnvConfig
 
 def pixel_size(cam: CameraConfig) -> float:
     """Metres of the table plane per pixel (m)."""
-    return 2.0 * cam.height * math.tan(math.radians(cam.fovy_deg) / 2.0) / cam.image_size
+    return cam.pixel_m
+
+
+def shift_pixels(max_m: float, cam: CameraConfig) -> int:
+    """The largest shift in whole pixels for a largest shift of max_m metres (rounded)."""
+    return int(round(max_m / pixel_size(cam)))
 
 
 def table_pixel(cam: CameraConfig) -> np.ndarray:

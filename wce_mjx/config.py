@@ -35,6 +35,11 @@ class CameraConfig:
     fovy_deg: float = 40.0  # full vertical (= horizontal) field of view, degrees
     depth_range: float = 0.15  # heights 0 .. depth_range above the table map to depth 0 .. 255
 
+    @property
+    def pixel_m(self) -> float:
+        """Metres of the table plane per pixel."""
+        return 2.0 * self.height * math.tan(math.radians(self.fovy_deg) / 2.0) / self.image_size
+
     def validate(self, prefix: str = "camera") -> None:
         _check(self.image_size >= 8, f"{prefix}.image_size", f"must be >= 8, got {self.image_size}")
         _check(self.height > 0.2, f"{prefix}.height", f"must be > 0.2 m, got {self.height}")
@@ -276,13 +281,14 @@ class DDPGConfig:
     search_in_training: str = "off"
     distill_weight: float = 1.0
     train_search: SearchConfig = SearchConfig()  # the search used inside training (DDPG-WCE)
-    # Shift augmentation that respects the action (`wce_mjx.augment`; 0 = off, the paper):
-    # each sampled replay image moved by up to this many whole pixels per axis (the block kept
-    # in the workspace), for the actor's loss (the actor and critic see the moved image), and
-    # separately for the critic's loss (the stored action moved by the same metric offset,
-    # the reward kept). Needs a task with `augment` (the grasp task).
-    actor_shift_px: int = 0
-    critic_shift_px: int = 0
+    # Shift augmentation that respects the action (`wce_mjx.augment`; not in the paper, whose
+    # value is 0 = off): each sampled replay image moved by up to this many metres per axis
+    # (rounded to whole pixels; the block kept in the workspace), for the actor's loss (the
+    # actor and critic see the moved image), and separately for the critic's loss (the
+    # stored action moved by the same metres, the reward kept). The actor's 8 cm is the CPU
+    # learning check's winner (docs/results.md); tasks without an image need 0.
+    actor_shift_m: float = 0.08
+    critic_shift_m: float = 0.0
 
     def validate(self, prefix: str = "ddpg") -> None:
         _check(self.actor_objective in ("logit", "probability"), f"{prefix}.actor_objective",
@@ -296,10 +302,10 @@ class DDPGConfig:
         _check(self.distill_weight >= 0 and math.isfinite(self.distill_weight),
                f"{prefix}.distill_weight", f"must be finite and >= 0, got {self.distill_weight}")
         self.train_search.validate(f"{prefix}.train_search")
-        for name in ("actor_shift_px", "critic_shift_px"):
+        for name in ("actor_shift_m", "critic_shift_m"):
             v = getattr(self, name)
-            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
-                   f"{prefix}.{name}", f"must be an integer >= 0 (pixels), got {v!r}")
+            _check(v >= 0 and math.isfinite(v), f"{prefix}.{name}",
+                   f"must be finite and >= 0 (metres), got {v}")
         for name in ("iterations", "batch_size", "buffer_size", "prefill", "num_envs",
                      "per_beta_iters", "eps_iters", "sigma_iters"):
             v = getattr(self, name)
@@ -412,6 +418,11 @@ class TrainConfig:
                f"must be >= 1, got {self.eval_episodes}")
         _check(self.eval_auc_grasps >= 0, f"{p}eval_auc_grasps",
                f"must be >= 0, got {self.eval_auc_grasps}")
+        for name in ("actor_shift_m", "critic_shift_m"):
+            v = getattr(self.ddpg, name)
+            px = self.env.camera.pixel_m
+            _check(v == 0 or round(v / px) >= 1, f"{p}ddpg.{name}",
+                   f"must be 0 or at least half a pixel ({px / 2:.4f} m at this camera), got {v}")
         _check(self.sl.iterations % self.chunk == 0, f"{p}sl.iterations",
                f"must be a multiple of chunk ({self.chunk}), got {self.sl.iterations}")
         objects = blocks.load(self.env.objects)

@@ -24,7 +24,7 @@ Choices where the paper is silent (docs/choices.md says why):
   (started from the actor's) with exploration on top; "distill" adds
   distill_weight * |actor(s) - WCE(s)|^2 to the actor's loss on the sampled replay states, WCE
   run over the just-updated critic from the actor's action; "both" does both.
-- Shift augmentation (`actor_shift_px`, `critic_shift_px`; 0 = the paper, nothing traced):
+- Shift augmentation (`actor_shift_m`, `critic_shift_m`; 0 = the paper, nothing traced):
   the critic's loss on the sampled batch moved by the task's `augment` (image and stored
   action together, reward kept), the actor's loss (and a distill target) on the batch's
   images moved by it, with independent shifts; TD targets and priorities as without.
@@ -70,8 +70,8 @@ class Task(Protocol):
     def step(self, carry: Any, obs: jax.Array, action: jax.Array,
              key: chex.PRNGKey) -> tuple[Any, Transition]: ...
 
-    # optional, for DDPGConfig.actor_shift_px / critic_shift_px (`wce_mjx.augment`):
-    # augment(key, obs [B, ...], action [B, d], max_px, keep_action=True) -> (obs, action)
+    # optional, for DDPGConfig.actor_shift_m / critic_shift_m (`wce_mjx.augment`):
+    # augment(key, obs [B, ...], action [B, d], max_m, keep_action=True) -> (obs, action)
 
 
 # ----------------------------------------------------------------------------- schedules
@@ -270,18 +270,18 @@ class Trainer:
                                                 beta, cfg.positive_share)
         y = self.td_target(agent, batch)
         c_batch = batch
-        if cfg.critic_shift_px:  # a Python constant: off traces nothing
+        if cfg.critic_shift_m:  # a Python constant: off traces nothing
             obs_c, act_c = self.task.augment(jax.random.fold_in(key, 2), batch.obs,
-                                             batch.action, cfg.critic_shift_px)
+                                             batch.action, cfg.critic_shift_m)
             c_batch = batch.replace(obs=obs_c, action=act_c)
         (c_loss, (q, td)), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
             agent.critic, c_batch, y, weights)
         c_upd, critic_opt = self.critic_tx.update(c_grad, agent.critic_opt, agent.critic)
         critic = optax.apply_updates(agent.critic, c_upd)
         obs_a = batch.obs
-        if cfg.actor_shift_px:  # the actor's states moved; no stored action to keep inside
+        if cfg.actor_shift_m:  # the actor's states moved; no stored action to keep inside
             obs_a, _ = self.task.augment(jax.random.fold_in(key, 3), batch.obs, batch.action,
-                                         cfg.actor_shift_px, keep_action=False)
+                                         cfg.actor_shift_m, keep_action=False)
         target = None
         if cfg.search_in_training in ("distill", "both"):
             start = self.nets.actor(agent.actor, obs_a)
@@ -417,9 +417,10 @@ def make_trainer(cfg: DDPGConfig, nets: Networks, task: Task) -> Trainer:
                          f"the task (obs {task.obs_shape}, action {task.action_dim})")
     if nets.critic_output != task.critic_output:
         raise ValueError(f"critic_output {nets.critic_output!r} != task's {task.critic_output!r}")
-    if (cfg.actor_shift_px or cfg.critic_shift_px) and not hasattr(task, "augment"):
-        raise ValueError(f"ddpg.actor_shift_px / critic_shift_px: the task "
-                         f"{type(task).__name__} has no augment(key, obs, action, max_px) "
-                         f"(shift augmentation needs an image task that knows its camera)")
+    if (cfg.actor_shift_m or cfg.critic_shift_m) and not hasattr(task, "augment"):
+        raise ValueError(f"ddpg.actor_shift_m / critic_shift_m: the task "
+                         f"{type(task).__name__} has no augment(key, obs, action, max_m) "
+                         f"(shift augmentation needs an image task that knows its camera; "
+                         f"set both to 0 for other tasks)")
     return Trainer(cfg=cfg, nets=nets, task=task, actor_tx=adam_l2(cfg.actor_lr, cfg.l2),
                    critic_tx=adam_l2(cfg.critic_lr, cfg.l2))

@@ -663,9 +663,13 @@ class GraspTask:
     def observe(self, carry: Any) -> jax.Array:
         return jax.vmap(self.env.observe)(carry)
 
-    def augment(self, key: chex.PRNGKey, obs: jax.Array, action: jax.Array, max_px: int,
+    def augment(self, key: chex.PRNGKey, obs: jax.Array, action: jax.Array, max_m: float,
                 keep_action: bool = True) -> tuple[jax.Array, jax.Array]:
-        """(obs, action) moved together by up to max_px whole pixels (`wce_mjx.augment`)."""
+        """(obs, action) moved together by up to max_m metres per axis, in whole pixels
+        (`wce_mjx.augment`; a shift under half a pixel leaves them as they are)."""
+        max_px = augment.shift_pixels(max_m, self.env.config.camera)
+        if max_px == 0:
+            return obs, action
         return augment.augment(key, obs, action, max_px, self.env.config, keep_action)
 
     def step(self, carry: Any, obs: jax.Array, action: jax.Array,
