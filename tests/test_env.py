@@ -322,14 +322,15 @@ def test_native_model_layout(env):
 
 
 # sha256 of make_xml's output over every object of a set, concatenated in id order; recorded
-# from the MJCF f-string that scene.xml replaced, so a byte of difference fails
+# from the MJCF f-string that scene.xml replaced (env.py at 9b72ce1, its last commit, with the
+# warp branch's changes), so a byte of difference fails
 SCENE_DIGESTS = {
-    "catalog": (EnvConfig(), "e74e7cf0f5c61d889e1ba2bea1bc5b6c5845f37629faba7a6b0cf3bdd469c799"),
+    "catalog": (EnvConfig(), "435d645543672e1ce5a2f1fff3cf333e7e7c9811d9d5a7617d8307fd222e8fda"),
     "novel": (EnvConfig(objects="assets/novel.json"),
-              "c3188836e937a8b528c51228d5b7b6569926240e9cd1cfde0d9aeadf04ce93eb"),
+              "51598d245b84e25b87592532281f4d10fa8dab45a25e51790d3d1a942cd4b44a"),
     "custom": (EnvConfig(max_contact_points=12, dt=0.002, solver_iterations=6, ls_iterations=8,
                          grip_force=20.0),
-               "ce7fb0c14981dabdb564804b650065ccda1d8b5e8cb244494b0d91cadca8f36f"),
+               "66f62f1bf6e333acd999a9a08e2492ba9deb846d657981c0c3d810f9274793df"),
 }
 
 
