@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from wce_mjx import reproduce, runs
+from wce_mjx import report, reproduce, runs
 
 # the conftest's tiny run (smoke preset shortened) as flags, so that the pipeline's programs
 # are the ones other tests compile (a shared persistent compilation cache)
@@ -62,8 +62,8 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     table = json.loads((out / "table1.json").read_text())
     assert set(table["splits"]["train"]) == {"SL", "DDPG", "CE", "DDPG-CE", "DDPG-WCE"}
     assert set(table["splits"]) == {"train", "test"}  # --novel none: the catalog only
-    t1 = runs.load_outcomes(out / "table1_outcomes.npz")
-    ab = runs.load_outcomes(out / "ablation_outcomes.npz")
+    t1 = report.load_outcomes(out / "table1_outcomes.npz")
+    ab = report.load_outcomes(out / "ablation_outcomes.npz")
     assert t1["DDPG-WCE"].shape == (1, 18) and t1["SL"].shape == (1, 18)
     for v in ("DDPG-WCE", "CE"):  # the ablation's WCE and CE are Table I's episodes
         np.testing.assert_array_equal(ab[v], t1[v])
@@ -85,7 +85,7 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     for s in reproduce.STAGES[1:]:  # the stages after one that ran again, run again
         assert f"{s}: starting" in log, s
     assert "actions of" not in log and "grasps" not in log
-    np.testing.assert_array_equal(runs.load_outcomes(out / "table1_outcomes.npz")["SL"],
+    np.testing.assert_array_equal(report.load_outcomes(out / "table1_outcomes.npz")["SL"],
                                   t1["SL"])
 
 

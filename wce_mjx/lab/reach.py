@@ -30,7 +30,7 @@ Inputs
 
 Writes into --out: reach.json (per row, split and bin: episodes, successes, rate, Wilson 95%
 interval), reach.md, reach.png (success against distance, one panel per split) and, with
---run, reach_outcomes.npz (the new rows' episodes, `wce_mjx.runs.save_outcomes` format).
+--run, reach_outcomes.npz (the new rows' episodes, `wce_mjx.report.save_outcomes` format).
 """
 
 from __future__ import annotations
@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "reach.md").write_text(markdown(report))
     plot(report, out / "reach.png")
     if loaded is not None:
-        runs.save_outcomes(out / "reach_outcomes.npz",
+        report.save_outcomes(out / "reach_outcomes.npz",
                            {**{k: v for k, v in rows.items() if k not in outcomes},
                             "_block_ids": episodes.block_ids})
     print(markdown(report))
