@@ -19,11 +19,15 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# pytest-xdist workers: 2 for a 2-core machine; each compiles its own programs and takes up
+# to about 5 GB (the tests of the shared tiny run go to one of them, tests/conftest.py)
+TEST_JOBS ?= 2
+
 test: setup
-	$(PY) -m pytest -q -m "not slow" tests
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup -m "not slow" tests
 
 test-slow: setup
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup tests
 
 lint: setup
 	$(VENV)/bin/ruff check wce_mjx tests experiments

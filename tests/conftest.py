@@ -5,10 +5,24 @@ import os
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# One persistent compilation cache for the session: tests that build the same program (the
-# tiny run's chunks, a grasp of the same model) compile it once. Keys are exact (HLO, flags,
-# versions), so a hit is the same executable.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="wce-jax-cache-"))
+# XLA's lowest backend optimisation level: on a CPU the suite's time is mostly compiling, not
+# running, and this halves it (BENCHMARKS.md, "The test suite"); every check holds at it.
+# Subprocesses that tests start inherit it.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_backend_optimization_level=0").strip()
+# One persistent compilation cache for the session, shared by pytest-xdist's workers (`make
+# test` runs two): tests that build the same program (the tiny run's chunks, a grasp of the
+# same model) compile it once. Keys are exact (HLO, flags, versions), so a hit is the same
+# executable. A size limit turns on JAX's file lock, so workers write entries safely.
+_run = os.environ.get("PYTEST_XDIST_TESTRUNUID")  # the same in every worker of one run
+if _run:
+    _cache = os.path.join(tempfile.gettempdir(), f"wce-jax-cache-{_run}")
+    os.makedirs(_cache, exist_ok=True)
+else:
+    _cache = tempfile.mkdtemp(prefix="wce-jax-cache-")
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import pytest  # noqa: E402
@@ -37,3 +51,11 @@ def finished_run(tmp_path_factory):
     return run_dir
 
 
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests of the shared tiny run go to one pytest-xdist worker (`--dist loadgroup`),
+    which trains it once."""
+    for item in items:
+        if "finished_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("finished_run"))

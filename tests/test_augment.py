@@ -7,10 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import augment, ddpg, render
+from wce_mjx import augment, ddpg, render, replay
 from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, NetworkConfig
 from wce_mjx.env import GraspEnv, GraspTask
 from wce_mjx.networks import make_networks
+from wce_mjx.replay import Transition
 
 from .conftest import tiny_cfg
 from .pendulum import PendulumTask
@@ -95,20 +96,34 @@ def test_random_shifts_keep_block_and_action_inside(env):
                                                         action[:2], 5, ENV), 0)
 
 
-def test_trainer_update_with_shifts_and_bad_settings(env):
+def _agent_and_replay(tr, task, key, n=32):
+    """Fresh networks (as `Trainer.init` makes them) and a replay of n rendered placements
+    with uniform actions and coin-flip rewards: the update runs without a simulated grasp."""
+    k_net, k_reset, k_a, k_r = jax.random.split(key, 4)
+    actor, critic = tr.nets.init(k_net)
+    agent = ddpg.AgentState(actor=actor, critic=critic, target_actor=actor,
+                            target_critic=critic, actor_opt=tr.actor_tx.init(actor),
+                            critic_opt=tr.critic_tx.init(critic))
+    obs = task.observe(task.reset(k_reset, n))
+    batch = Transition(obs=obs, action=jax.random.uniform(k_a, (n, 3), minval=-1.0, maxval=1.0),
+                       reward=jax.random.bernoulli(k_r, 0.5, (n,)).astype(jnp.float32),
+                       discount=jnp.zeros(n))
+    example = jax.tree_util.tree_map(lambda x: x[0], batch)
+    return agent, replay.add(replay.init(example, 2 * n), batch)
+
+
+def test_trainer_update_with_shifts_and_bad_settings():
     cfg = tiny_cfg()
     task = GraspTask(GraspEnv(cfg.env))
     nets = make_networks(cfg.net, task.obs_shape, 3, "probability", cfg.env)
     p = augment.pixel_size(cfg.env.camera)
     dcfg = dataclasses.replace(cfg.ddpg, actor_shift_m=3 * p, critic_shift_m=2 * p)
     tr = ddpg.make_trainer(dcfg, nets, task)
-    state = tr.init(jax.random.PRNGKey(0))
-    agent, _, m = jax.jit(tr.update)(state.agent, state.replay, jax.random.PRNGKey(1),
-                                     jnp.int32(0))
+    start, buf = _agent_and_replay(tr, task, jax.random.PRNGKey(0))
+    agent, _, m = jax.jit(tr.update)(start, buf, jax.random.PRNGKey(1), jnp.int32(0))
     assert np.isfinite(float(m["critic_loss"])) and np.isfinite(float(m["actor_loss"]))
     plain = ddpg.make_trainer(dataclasses.replace(cfg.ddpg, actor_shift_m=0.0), nets, task)
-    agent0, _, _ = jax.jit(plain.update)(state.agent, state.replay, jax.random.PRNGKey(1),
-                                         jnp.int32(0))
+    agent0, _, _ = jax.jit(plain.update)(start, buf, jax.random.PRNGKey(1), jnp.int32(0))
     diff = jax.tree_util.tree_map(lambda a, b: float(jnp.max(jnp.abs(a - b))), agent.actor,
                                   agent0.actor)
     assert max(jax.tree_util.tree_leaves(diff)) > 0  # the shifts changed the actor's update

@@ -28,8 +28,8 @@ needs4 = pytest.mark.skipif(not FOUR, reason="runs in the 4-device subprocess")
 
 @pytest.mark.skipif(FOUR, reason="this is the launcher")
 def test_on_four_cpu_devices():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                         str(Path(__file__))], cwd=root, env=env, capture_output=True, text=True)

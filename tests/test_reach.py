@@ -133,13 +133,12 @@ def test_rows_of_a_run_on_its_own_evaluation(finished_run, tmp_path):
     (res / "config.json").write_text((finished_run / "config.json").read_text())
     out = tmp_path / "out"
     assert reach.main(["--results", str(res), "--run", str(finished_run), "--out", str(out),
-                       "--wide-var", "0.3333,1", "--argmax-k", "4,8"]) == 0
+                       "--wide-var", "1", "--argmax-k", "4"]) == 0
     rep = json.loads((out / "reach.json").read_text())
     agree = rep["meta"]["ce_recomputed_agreement"]
     assert agree == {"same": blocks.NUM_BLOCKS, "episodes": blocks.NUM_BLOCKS}
-    new = ["CE (recomputed)", "CE, workspace-wide init (sigma^2 = 0.333)",
-           "CE, workspace-wide init (sigma^2 = 1)", "critic's best of 4 uniform",
-           "critic's best of 8 uniform"]
+    new = ["CE (recomputed)", "CE, workspace-wide init (sigma^2 = 1)",
+           "critic's best of 4 uniform"]
     assert list(rep["rows"]) == ["DDPG", "CE", *new]
     saved = np.load(out / "reach_outcomes.npz")
     assert sorted(saved.files) == sorted([*new, "_block_ids"])

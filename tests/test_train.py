@@ -282,6 +282,17 @@ def test_runs_written_before_a_field_resume_with_what_they_were_trained_with(tmp
     loaded = runs.load_config(tmp_path)
     assert loaded.ddpg.actor_objective == "logit" and loaded.net.critic == "paper"
     assert loaded.net.actor == "paper"
+    assert tiny_cfg().ddpg.actor_shift_m > 0  # the default now: runs before it had none
+    del data["ddpg"]["actor_shift_m"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert runs.load_config(tmp_path).ddpg.actor_shift_m == 0.0
+    # written with the shifts in whole pixels: the same shifts in metres at the run's camera
+    del data["ddpg"]["critic_shift_m"]
+    data["ddpg"] |= {"actor_shift_px": 6, "critic_shift_px": 2}
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    px = cfg.env.camera.pixel_m
+    loaded = runs.load_config(tmp_path).ddpg
+    assert (loaded.actor_shift_m, loaded.critic_shift_m) == pytest.approx((6 * px, 2 * px))
 
 
 def test_sl_seeds_trains_fewer_sl_seeds_with_the_first_keys(tmp_path):

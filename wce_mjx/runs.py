@@ -32,7 +32,7 @@ import jax
 import numpy as np
 
 from wce_mjx import cli
-from wce_mjx.config import ConfigError, TrainConfig
+from wce_mjx.config import CameraConfig, ConfigError, TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "experiments" / "runs"
@@ -45,8 +45,13 @@ EXPORT = "export"  # run-folder subfolder with the final parameters alone (no re
 
 # Fields added with a default other than what runs written before them did: such a run
 # resumes (and is evaluated) with the behaviour it was trained with, not the new default.
-PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0.0},
+PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0.0,
+                                "actor_shift_m": 0.0},
                        "net": {"critic": "paper", "actor": "paper"}}
+# Fields renamed with a change of unit: old name -> (new name, old value -> new value given
+# the saved config's camera). The shifts were whole pixels before they were metres.
+RENAMED = {"ddpg": {"actor_shift_px": ("actor_shift_m", lambda px, cam: px * cam.pixel_m),
+                    "critic_shift_px": ("critic_shift_m", lambda px, cam: px * cam.pixel_m)}}
 
 
 def load_config(run_dir: Path) -> TrainConfig:
@@ -55,6 +60,12 @@ def load_config(run_dir: Path) -> TrainConfig:
     if not path.exists():
         raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
     data = json.loads(path.read_text())
+    cam = cli.from_dict(CameraConfig, data.get("env", {}).get("camera", {}))
+    for section, fields in RENAMED.items():
+        saved = data.get(section, {})
+        for old, (new, convert) in fields.items():
+            if old in saved:
+                saved.setdefault(new, convert(saved.pop(old), cam))
     for section, fields in PRE_FIELD_BEHAVIOUR.items():  # written before the field existed
         for field, value in fields.items():
             data.setdefault(section, {}).setdefault(field, value)

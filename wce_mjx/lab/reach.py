@@ -217,8 +217,8 @@ def new_rows(env: GraspEnv, cfg: EvalConfig, episodes: evaluator.Episodes, param
 # ----------------------------------------------------------------------------- report
 
 
-def markdown(report: dict[str, Any]) -> str:
-    m = report["meta"]
+def markdown(rep: dict[str, Any]) -> str:
+    m = rep["meta"]
     edges = m["edges_m"]
     head = [f"{100 * a:.0f}-{100 * b:.0f} cm" for a, b in zip(edges[:-1], edges[1:], strict=True)]
     lines = [f"# Success by the block's distance from the workspace centre ({m['results']})",
@@ -232,10 +232,10 @@ def markdown(report: dict[str, Any]) -> str:
         a = m["ce_recomputed_agreement"]
         lines += [f"CE recomputed here agrees with the evaluation's CE on {a['same']} of "
                   f"{a['episodes']} episodes.", ""]
-    for split in next(iter(report["rows"].values())):
+    for split in next(iter(rep["rows"].values())):
         lines += [f"## {split} blocks", "", "| row | all | " + " | ".join(head) + " |",
                   "|---" * (len(head) + 2) + "|"]
-        for label, per in report["rows"].items():
+        for label, per in rep["rows"].items():
             r = per[split]
             cells = [f"{100 * r['all']['rate']:.1f}% ({r['all']['episodes']})"]
             cells += [f"{100 * b['rate']:.1f}% ({b['episodes']})" if b["episodes"] else "-"
@@ -245,15 +245,15 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def plot(report: dict[str, Any], path: Path) -> None:
+def plot(rep: dict[str, Any], path: Path) -> None:
 
     plt = figures.pyplot()
-    splits = list(next(iter(report["rows"].values())))
+    splits = list(next(iter(rep["rows"].values())))
     fig, axes = plt.subplots(1, len(splits), figsize=(5 * len(splits), 3.8), sharey=True,
                              squeeze=False)
-    sigma = report["meta"]["ce_init_sigma_m"]
+    sigma = rep["meta"]["ce_init_sigma_m"]
     for ax, split in zip(axes[0], splits, strict=True):
-        for label, per in report["rows"].items():
+        for label, per in rep["rows"].items():
             if label == RECOMPUTED:  # a check of the placements, drawn over CE's own line
                 continue
             bins = [b for b in per[split]["bins"] if b["episodes"]]
@@ -263,9 +263,9 @@ def plot(report: dict[str, Any], path: Path) -> None:
                             [b["wilson95"][1] - b["rate"] for b in bins]])
             ax.errorbar(x, y, yerr=err, marker="o", ms=3, lw=1.2, capsize=2, label=label)
         for k in (1, 2, 3):
-            if k * sigma <= report["meta"]["edges_m"][-1]:
+            if k * sigma <= rep["meta"]["edges_m"][-1]:
                 ax.axvline(100 * k * sigma, color="0.6", lw=0.8, ls=":")
-        ax.set_title(f"{split} blocks ({report['meta']['results']}); dotted: CE's initial "
+        ax.set_title(f"{split} blocks ({rep['meta']['results']}); dotted: CE's initial "
                      f"1-3 sigma", fontsize=9)
         ax.set_xlabel("block COM's max(|x|, |y|) (cm)")
         ax.set_ylim(-0.02, 1.02)
@@ -348,18 +348,18 @@ def main(argv: list[str] | None = None) -> int:
         report_meta.update(argmax_k=list(ks), wide_var=list(wide), uniform_seed=args.seed,
                            run_dir=run_dir.name)
     dist = block_distance(np.asarray(episodes.states.pose)[:, :2])
-    report = {"meta": {**report_meta, **runs.provenance(), "wall_s": time.time() - t0},
+    rep = {"meta": {**report_meta, **runs.provenance(), "wall_s": time.time() - t0},
               "rows": summarise(rows, dist, episodes.block_ids, env.objects, edges)}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "reach.json").write_text(json.dumps(report, indent=1))
-    (out / "reach.md").write_text(markdown(report))
-    plot(report, out / "reach.png")
+    (out / "reach.json").write_text(json.dumps(rep, indent=1))
+    (out / "reach.md").write_text(markdown(rep))
+    plot(rep, out / "reach.png")
     if loaded is not None:
         report.save_outcomes(out / "reach_outcomes.npz",
                            {**{k: v for k, v in rows.items() if k not in outcomes},
                             "_block_ids": episodes.block_ids})
-    print(markdown(report))
+    print(markdown(rep))
     print(f"wrote {out}/reach.json, reach.md, reach.png ({time.time() - t0:.1f} s)")
     return 0
 
