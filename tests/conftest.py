@@ -5,12 +5,6 @@ import os
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# XLA's lowest backend optimisation level: on a CPU the suite's time is mostly compiling, not
-# running, and this halves it (BENCHMARKS.md, "The test suite"); every check holds at it.
-# Subprocesses that tests start inherit it.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_backend_optimization_level=0").strip()
 # One persistent compilation cache for the session, shared by pytest-xdist's workers (`make
 # test` runs two): tests that build the same program (the tiny run's chunks, a grasp of the
 # same model) compile it once. Keys are exact (HLO, flags, versions), so a hit is the same
@@ -25,6 +19,7 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
+import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from wce_mjx import train  # noqa: E402
@@ -40,6 +35,18 @@ def tiny_cfg(**kw) -> TrainConfig:
     cfg = dataclasses.replace(cfg, **kw)
     cfg.validate()
     return cfg
+
+
+@pytest.fixture(autouse=True)
+def _compile_effort(request):
+    """A test compiles with most XLA optimisations off (`jax_disable_most_optimizations`): on
+    a CPU most of the suite's time is compiling, not running (BENCHMARKS.md, "The test
+    suite"), and every check holds either way. Tests marked `optimized` run long programs and
+    compile fully, as do fixtures shared beyond one test (set up before this one)."""
+    jax.config.update("jax_disable_most_optimizations",
+                      request.node.get_closest_marker("optimized") is None)
+    yield
+    jax.config.update("jax_disable_most_optimizations", False)
 
 
 @pytest.fixture(scope="session")

@@ -69,6 +69,7 @@ def test_sl_with_fewer_seeds_is_paired_over_its_seeds():
     assert "SL 1 (paired over those)" in md
 
 
+@pytest.mark.optimized
 def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     out = tmp_path / "results"
     args = ["--run", str(finished_run), "--episodes", "1", "--out", str(out)]

@@ -44,6 +44,7 @@ def test_run_folder_contents(finished_run):
     assert cfg == tiny_cfg()
 
 
+@pytest.mark.optimized
 def test_resume_equals_uninterrupted(finished_run, tmp_path):
     run_dir = tmp_path / "stopped"
     # stop after 3 chunks (iteration 48) without saving, as a kill would: the newest
@@ -67,6 +68,7 @@ def test_resume_equals_uninterrupted(finished_run, tmp_path):
     assert [r["wce_success"] for r in evals] == [r["wce_success"] for r in ref]
 
 
+@pytest.mark.optimized
 def test_time_limit_stops_with_a_checkpoint_then_resume_finishes(finished_run, tmp_path):
     run_dir = tmp_path / "timed"
     summary = train.train(tiny_cfg(), run_dir, time_limit_s=0.0)
