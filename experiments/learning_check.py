@@ -87,9 +87,6 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # on top of the default: the actor's trunk keeps an 8 x 8 map at 32 px (the map the
     # paper's strides give a 128 px image; the paper's strides leave 2 x 2 at 32 px)
     "actor-s2211": [*G16, "--net.actor_strides", "2,2,1,1"],
-    # on top of the default: search-distill-lite with distill_weight 10 (at 1 the distill
-    # term's gradient is small beside the logit objective's)
-    "search-distill-lite-w10": [*G16, *DISTILL_LITE, "--ddpg.distill_weight", "10"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
