@@ -91,6 +91,7 @@ def check_pairable(runs: list[dict[str, Any]]) -> None:
     if "DDPG-WCE" not in ref["outcomes"]:
         raise CompareError(f"reference {ref['label']} has no DDPG-WCE outcomes")
     want = ref["outcomes"]["DDPG-WCE"].shape
+    ref_env = _env(ref) if ref["config"] is not None else None
     for r in runs[1:]:
         a, b = eval_cfg(ref), eval_cfg(r)
         diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
@@ -99,8 +100,7 @@ def check_pairable(runs: list[dict[str, Any]]) -> None:
                 f"{r['label']} was evaluated with another config than {ref['label']} "
                 f"({', '.join(f'{k}: {a.get(k)} vs {b.get(k)}' for k in diff)}): its episodes "
                 f"do not pair up; re-evaluate with the same wce_mjx.evaluate flags")
-        if ref["config"] is not None and r["config"] is not None \
-                and _env(ref) != _env(r):
+        if ref_env is not None and r["config"] is not None and ref_env != _env(r):
             raise CompareError(f"{r['label']} and {ref['label']} were trained with different env "
                                f"configs (config.json 'env'): the placements differ")
         ia, ib = ref["outcomes"]["_block_ids"], r["outcomes"]["_block_ids"]
@@ -183,7 +183,6 @@ def _train_field(run: dict[str, Any], key: str) -> Any:
 
 
 def modes_markdown(m: dict[str, Any]) -> str:
-    pct = lambda x: f"{100 * x:.2f}"  # noqa: E731
     lines = ["# Search inside training: success per mode", "",
              f"Evaluation: {m['eval_config']['episodes']} episodes per block per seed, "
              f"placement seed {m['eval_config']['placement_seed']}, the same placements for "
@@ -213,12 +212,7 @@ def modes_markdown(m: dict[str, Any]) -> str:
                   "reference's DDPG-WCE (same placement, same seed index); columns as below.",
                   "", "| Run | Approach | Run only | Reference only | p | Difference (pp) |",
                   "|---|---|---|---|---|---|"]
-        for label, per in m["paired_same"][split].items():
-            for a, t in per.items():
-                lo, hi = t["diff_ci95"]
-                lines.append(f"| {label} | {a} | {t['run_only']} | {t['ref_only']} | "
-                             f"{t['p_value']:.3g} | {pct(t['diff'])} [{pct(lo)}, {pct(hi)}] "
-                             f"(seeds {pct(t['diff_seed_min'])} to {pct(t['diff_seed_max'])}) |")
+        lines += _paired_rows(m["paired_same"][split])
     for split, title in (("test", "test blocks"), ("train", "training blocks")):
         lines += ["", f"## Paired against {m['paired_against']}, {title}", "",
                   "Exact McNemar test on the discordant episode pairs (same placement, same seed "
@@ -227,13 +221,25 @@ def modes_markdown(m: dict[str, Any]) -> str:
                   "the per-seed differences.", "",
                   "| Run | Approach | Run only | Reference only | p | Difference (pp) |",
                   "|---|---|---|---|---|---|"]
-        for label, per in m["paired"][split].items():
-            for a, t in per.items():
-                lo, hi = t["diff_ci95"]
-                lines.append(f"| {label} | {a} | {t['run_only']} | {t['ref_only']} | "
-                             f"{t['p_value']:.3g} | {pct(t['diff'])} [{pct(lo)}, {pct(hi)}] "
-                             f"(seeds {pct(t['diff_seed_min'])} to {pct(t['diff_seed_max'])}) |")
+        lines += _paired_rows(m["paired"][split])
     return "\n".join(lines) + "\n"
+
+
+def pct(x: float) -> str:
+    """A rate or difference in percent (points), 2 decimals."""
+    return f"{100 * x:.2f}"
+
+
+def _paired_rows(tests: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
+    """Table rows of paired tests {run: {approach: paired(...)}}."""
+    out = []
+    for label, per in tests.items():
+        for a, t in per.items():
+            lo, hi = t["diff_ci95"]
+            out.append(f"| {label} | {a} | {t['run_only']} | {t['ref_only']} | "
+                       f"{t['p_value']:.3g} | {pct(t['diff'])} [{pct(lo)}, {pct(hi)}] "
+                       f"(seeds {pct(t['diff_seed_min'])} to {pct(t['diff_seed_max'])}) |")
+    return out
 
 
 # ----------------------------------------------------------------------------- curves
