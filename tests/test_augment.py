@@ -25,7 +25,7 @@ def env():
 
 
 def test_pixel_size_and_table_pixel():
-    assert augment.pixel_size(ENV.camera) == pytest.approx(2 * np.tan(np.radians(12)) / 32)
+    assert ENV.camera.pixel_m == pytest.approx(2 * np.tan(np.radians(12)) / 32)
     px = augment.table_pixel(ENV.camera)
     assert px.dtype == np.uint8 and px[3] == 0 and px[0] == px[1] == px[2] > 0
     out = render.render_boxes(jnp.zeros((1, 3)), jnp.eye(3)[None], jnp.full((1, 3), 0.01),
@@ -41,7 +41,7 @@ def test_shifted_image_is_the_block_moved_by_the_metric_offset(env, shift):
     the offset is exact for); the action moves by the same offset."""
     pose = jnp.array([0.02, -0.03, 0.4])
     state = env.reset(jax.random.PRNGKey(0), 3, pose)  # block 3 of the catalog
-    p = augment.pixel_size(ENV.camera)
+    p = ENV.camera.pixel_m
     moved = env.reset(jax.random.PRNGKey(0), 3,
                       pose + jnp.array([shift[1] * p, -shift[0] * p, 0.0]))
     obs = env.observe(state)[None]
@@ -76,7 +76,7 @@ def test_random_shifts_keep_block_and_action_inside(env):
     carry = task.reset(jax.random.PRNGKey(2), 64)
     obs = task.observe(carry)
     action = jax.random.uniform(jax.random.PRNGKey(3), (64, 3), minval=-1, maxval=1)
-    p = augment.pixel_size(ENV.camera)
+    p = ENV.camera.pixel_m
     seen = set()
     for i in range(8):
         sh = augment.random_shifts(jax.random.PRNGKey(10 + i), obs, action, 5, ENV)
@@ -116,7 +116,7 @@ def test_trainer_update_with_shifts_and_bad_settings():
     cfg = tiny_cfg()
     task = GraspTask(GraspEnv(cfg.env))
     nets = make_networks(cfg.net, task.obs_shape, 3, "probability", cfg.env)
-    p = augment.pixel_size(cfg.env.camera)
+    p = cfg.env.camera.pixel_m
     dcfg = dataclasses.replace(cfg.ddpg, actor_shift_m=3 * p, critic_shift_m=2 * p)
     tr = ddpg.make_trainer(dcfg, nets, task)
     start, buf = _agent_and_replay(tr, task, jax.random.PRNGKey(0))

@@ -31,14 +31,9 @@ from wce_mjx import render
 from wce_mjx.config import CameraConfig, EnvConfig
 
 
-def pixel_size(cam: CameraConfig) -> float:
-    """Metres of the table plane per pixel (m)."""
-    return cam.pixel_m
-
-
 def shift_pixels(max_m: float, cam: CameraConfig) -> int:
     """The largest shift in whole pixels for a largest shift of max_m metres (rounded)."""
-    return int(round(max_m / pixel_size(cam)))
+    return int(round(max_m / cam.pixel_m))
 
 
 def table_pixel(cam: CameraConfig) -> np.ndarray:
@@ -70,7 +65,7 @@ def shift_actions(action: jax.Array, shifts: jax.Array, env: EnvConfig) -> jax.A
     """Actions [B, d] moved by the metric offset of pixel shifts [B, 2] (rows down, columns
     right): x += dc * PIXEL, y -= dr * PIXEL, in action units (/ workspace_half); the other
     coordinates unchanged."""
-    per = pixel_size(env.camera) / env.workspace_half
+    per = env.camera.pixel_m / env.workspace_half
     d = jnp.stack([shifts[:, 1] * per, -shifts[:, 0] * per], axis=-1).astype(action.dtype)
     return action.at[:, :2].add(d)
 
@@ -84,7 +79,7 @@ def block_centroid(obs: jax.Array, env: EnvConfig) -> tuple[jax.Array, jax.Array
     idx = jnp.arange(s, dtype=jnp.float32)
     row = jnp.sum(mask * idx[None, :, None], axis=(1, 2)) / jnp.maximum(n, 1.0)
     col = jnp.sum(mask * idx[None, None, :], axis=(1, 2)) / jnp.maximum(n, 1.0)
-    p = pixel_size(env.camera)
+    p = env.camera.pixel_m
     x = (col + 0.5 - s / 2) * p
     y = (s / 2 - row - 0.5) * p
     return jnp.stack([x, y], axis=-1), n > 0
@@ -95,7 +90,7 @@ def random_shifts(key: jax.Array, obs: jax.Array, action: jax.Array, max_px: int
     """Pixel shifts int32 [B, 2] (rows down, columns right), uniform over the whole pixels in
     [-max_px, max_px] that keep the block's centroid in the workspace and (keep_action) the
     shifted action's x, y in [-1, 1]; 0 is always allowed (module docstring)."""
-    p = pixel_size(env.camera)
+    p = env.camera.pixel_m
     w = env.workspace_half
     xy, seen = block_centroid(obs, env)
     # columns: x' = x + dc p; rows: y' = y - dr p
