@@ -132,6 +132,22 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
     np.testing.assert_array_equal(np.asarray(state["w"]), 2.0)
 
 
+def test_a_resumed_phase_runs_the_program_the_first_run_compiled(tmp_path):
+    # a restored state is committed to its device; the fresh one must be placed the same way,
+    # or jit compiles a second program (with sharding annotations) on every resume
+    chunk = jax.jit(lambda s: ({"w": s["w"] + 1}, {"critic_loss": s["w"][:, :1]}))
+    phase = train.Phase("ddpg", 64, jax.jit(lambda k: {"w": jnp.zeros((k.shape[0], 2))}),
+                        chunk, ("critic_loss",))
+    cfg = tiny_cfg()
+    run = lambda **kw: train.run_phase(phase, cfg, tmp_path, runs.Logger(tmp_path),  # noqa: E731
+                                       train._Interrupt(), **kw)
+    run(max_chunks=2)
+    state, summary = run()
+    assert summary["start_iteration"] == 32 and summary["iteration"] == 64
+    np.testing.assert_array_equal(np.asarray(state["w"]), 4.0)
+    assert chunk._cache_size() == 1
+
+
 def _main_error(capsys, argv):
     with pytest.raises(SystemExit) as e:
         train.main(argv)

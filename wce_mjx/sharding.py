@@ -76,6 +76,13 @@ def shard_batch(tree: Any, mesh: Mesh) -> Any:
     return jax.device_put(tree, batch_sharding(mesh))
 
 
+def commit_local(tree: Any) -> Any:
+    """Place every leaf of `tree` on this process's first device, committed, as a checkpoint
+    restores it: jit's program for committed inputs carries sharding annotations, so a state
+    placed this way compiles to the same program (and persistent-cache entry) as a resumed one."""
+    return jax.device_put(tree, jax.sharding.SingleDeviceSharding(jax.local_devices()[0]))
+
+
 def pad_to(n: int, devices: int) -> int:
     """The smallest multiple of `devices` that is >= n."""
     return -(-n // devices) * devices

@@ -217,6 +217,8 @@ def run_phase(phase: Phase, cfg: TrainConfig, run_dir: Path, logger: Logger,
         it = 0
         t0 = time.time()
         state = phase.init(keys)
+        if mesh is None:  # the placement a resume restores: one program for both
+            state = sharding.commit_local(state)
         jax.block_until_ready(state)
         init_s = time.time() - t0
         print(f"[{phase.name}] initialised {len(seeds)} seed(s) in {init_s:.1f} s")
