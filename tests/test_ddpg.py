@@ -155,11 +155,14 @@ def test_actor_preact_l2_adds_the_preactivation_penalty_and_unsaturates_the_acto
     import optax
 
     def run(tr):
-        p, opt = sat, tr.actor_tx.init(sat)
-        for _ in range(100):
+        def step(carry, _):
+            p, opt = carry
             g = jax.grad(tr.actor_loss)(p, agent.critic, obs)
             upd, opt = tr.actor_tx.update(g, opt, p)
-            p = optax.apply_updates(p, upd)
+            return (optax.apply_updates(p, upd), opt), None
+
+        (p, _), _ = jax.jit(lambda p: jax.lax.scan(step, (p, tr.actor_tx.init(p)), None,
+                                                   length=100))(sat)
         return float(ddpg.saturated_share(tr.nets.actor(p, obs)))
 
     assert float(ddpg.saturated_share(plain.nets.actor(sat, obs))) == 1.0

@@ -4,8 +4,6 @@ input rejected with a message that names the object and the field."""
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
@@ -220,21 +218,25 @@ def test_invalid_meshes_and_top_level_fields(tmp_path):
     assert blocks.load(path).block(1).n_cubes == 7
 
 
-def test_command_lines_reject_a_bad_set_before_compiling(tmp_path):
+def test_command_lines_reject_a_bad_set_before_compiling(tmp_path, capsys):
+    from wce_mjx import demo, train
+
+    def err(main, argv):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2, argv
+        return capsys.readouterr().err
+
     bad = write_set(tmp_path, [{**CUBE_OK, "cells": [[0, 0, 0], [3, 0, 0]]}])
-    for module, extra in (("wce_mjx.train", ["--preset", "smoke"]),
-                          ("wce_mjx.evaluate", ["--run", "no-such-run"]),
-                          ("wce_mjx.demo", ["--world-only"])):
-        p = subprocess.run([sys.executable, "-m", module, "--blocks", str(bad), *extra],
-                           capture_output=True, text=True, cwd=ROOT, timeout=120)
-        assert p.returncode == 2, (module, p.stderr)
-        assert "the cells are disconnected" in p.stderr, (module, p.stderr)
+    for main, extra in ((train.main, ["--preset", "smoke"]),
+                        (evaluate.main, ["--run", "no-such-run"]),
+                        (demo.main, ["--world-only"])):
+        msg = err(main, ["--blocks", str(bad), *extra])
+        assert "the cells are disconnected" in msg, (main.__module__, msg)
     # a set without training objects cannot be trained on
     only_test = write_set(tmp_path, [{**CUBE_OK, "split": "test"}])
-    p = subprocess.run([sys.executable, "-m", "wce_mjx.train", "--blocks", str(only_test),
-                        "--preset", "smoke"], capture_output=True, text=True, cwd=ROOT,
-                       timeout=120)
-    assert p.returncode == 2 and "has no training objects" in p.stderr, p.stderr
+    assert "has no training objects" in err(train.main, ["--blocks", str(only_test),
+                                                         "--preset", "smoke"])
 
 
 def test_evaluate_and_ablate_write_the_novel_column(finished_run, tmp_path):

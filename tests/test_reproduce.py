@@ -33,6 +33,7 @@ def _stages(out):
     return json.loads((out / "provenance.json").read_text())["stages"]
 
 
+@pytest.mark.optimized
 def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders, capsys):
     run_dir, out = folders
     # 0.06 s: training starts, then stops after its first chunk with a checkpoint
