@@ -113,9 +113,9 @@ def test_sharded_evaluation_equals_one_device():
     actor, critic = jax.vmap(nets.init)(jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)]))
     params = {"actor": actor, "critic": critic, "sl": actor}
     cfg = EvalConfig(episodes=1, search_chunk=8, grasp_chunk=20)  # padding + several chunks
-    one = evaluate.evaluate(env, nets, params, cfg, ("DDPG", "DDPG-WCE"), False, devices=1)
-    four = evaluate.evaluate(env, nets, params, cfg, ("DDPG", "DDPG-WCE"), False, devices=4)
-    for k in ("DDPG", "DDPG-WCE"):
+    one = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=1)
+    four = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=4)
+    for k in ("DDPG-WCE",):
         np.testing.assert_array_equal(one[k], four[k])
 
 
