@@ -115,8 +115,7 @@ def test_sharded_evaluation_equals_one_device():
     cfg = EvalConfig(episodes=1, search_chunk=8, grasp_chunk=20)  # padding + several chunks
     one = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=1)
     four = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=4)
-    for k in ("DDPG-WCE",):
-        np.testing.assert_array_equal(one[k], four[k])
+    np.testing.assert_array_equal(one["DDPG-WCE"], four["DDPG-WCE"])
 
 
 @needs4

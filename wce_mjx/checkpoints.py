@@ -14,6 +14,8 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
+from wce_mjx import sharding
+
 
 class CheckpointError(RuntimeError):
     """A checkpoint folder is missing, empty or corrupt."""
@@ -43,7 +45,7 @@ def _placed(abstract_state: Any) -> Any:
     """Leaves without a sharding get one on this process's first device, so that a checkpoint
     written on another machine (e.g. a GPU's `cuda:0`) restores here instead of failing with
     orbax's topology mismatch."""
-    here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    here = sharding.local_sharding()
 
     def place(x: Any) -> Any:
         if isinstance(x, jax.ShapeDtypeStruct) and getattr(x, "sharding", None) is None:

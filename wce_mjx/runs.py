@@ -48,12 +48,14 @@ EXPORT = "export"  # run-folder subfolder with the final parameters alone (no re
 PRE_FIELD_BEHAVIOUR = {"ddpg": {"actor_objective": "logit", "actor_preact_l2": 0.0,
                                 "actor_shift_m": 0.0},
                        "net": {"critic": "paper", "actor": "paper"}}
-# Fields renamed with a change of unit: old name -> (new name, old value -> new value given
-# the saved config's camera). The shifts were whole pixels before they were metres.
+
+
 def _px_to_m(px: float, cam: CameraConfig) -> float:
     return px * cam.pixel_m
 
 
+# Fields renamed with a change of unit: old name -> (new name, old value -> new value given
+# the saved config's camera). The shifts were whole pixels before they were metres.
 RENAMED = {"ddpg": {"actor_shift_px": ("actor_shift_m", _px_to_m),
                     "critic_shift_px": ("critic_shift_m", _px_to_m)}}
 

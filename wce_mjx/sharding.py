@@ -76,11 +76,16 @@ def shard_batch(tree: Any, mesh: Mesh) -> Any:
     return jax.device_put(tree, batch_sharding(mesh))
 
 
+def local_sharding() -> jax.sharding.SingleDeviceSharding:
+    """This process's first device: where a state without a mesh lives (fresh or restored)."""
+    return jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+
 def commit_local(tree: Any) -> Any:
-    """Place every leaf of `tree` on this process's first device, committed, as a checkpoint
-    restores it: jit's program for committed inputs carries sharding annotations, so a state
-    placed this way compiles to the same program (and persistent-cache entry) as a resumed one."""
-    return jax.device_put(tree, jax.sharding.SingleDeviceSharding(jax.local_devices()[0]))
+    """Place every leaf of `tree` on `local_sharding()`, committed, as a checkpoint restores
+    it: jit's program for committed inputs carries sharding annotations, so a state placed
+    this way compiles to the same program (and persistent-cache entry) as a resumed one."""
+    return jax.device_put(tree, local_sharding())
 
 
 def pad_to(n: int, devices: int) -> int:
