@@ -272,6 +272,24 @@ def test_observe_depth_of_block_top():
     assert int(obs[0, 0, 0, 3]) == 0  # corner: table
 
 
+def test_envs_of_one_config_share_the_batched_programs():
+    """A second env of an equal config is equal (and hashes alike), so `batch_reset` and
+    `batch_observe` reuse the first one's trace and executable; another config is another
+    env."""
+    cfg = EnvConfig(camera=CameraConfig(image_size=16))
+    a, b = E.GraspEnv(cfg), E.GraspEnv(cfg)
+    assert a == b and hash(a) == hash(b) and a is not b
+    assert a != E.GraspEnv(EnvConfig(camera=CameraConfig(image_size=8)))
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    ids = jnp.array([3, 9], jnp.int32)
+    obs_a = E.batch_observe(a, E.batch_reset(a, keys, ids))
+    sizes = (E.batch_reset._cache_size(), E.batch_observe._cache_size())
+    obs_b = E.batch_observe(b, E.batch_reset(b, keys, ids))
+    assert (E.batch_reset._cache_size(), E.batch_observe._cache_size()) == sizes
+    np.testing.assert_array_equal(np.asarray(obs_a), np.asarray(obs_b))
+    assert obs_a.shape == (2, 16, 16, 4)
+
+
 def test_bad_inputs(env):
     key = jax.random.PRNGKey(0)
     for bad in (0, 19, -3):

@@ -38,8 +38,8 @@ def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
     n = len(objs)
     ids = jnp.asarray(env.block_ids, jnp.int32)
     keys = jax.random.split(jax.random.PRNGKey(0), n)
-    states = jax.jit(jax.vmap(env.reset))(keys, ids)
-    obs = np.asarray(jax.jit(jax.vmap(env.observe))(states))
+    states = E.batch_reset(env, keys, ids)
+    obs = np.asarray(E.batch_observe(env, states))
     cols = 6
     rows = -(-2 * n // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(12, 2 * rows), squeeze=False)
@@ -62,7 +62,7 @@ def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
     rand = jax.random.uniform(jax.random.PRNGKey(1), planned.shape, minval=-1, maxval=1)
     both = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x]), states)
     t0 = time.time()
-    reward, info = jax.jit(jax.vmap(env.grasp))(both, jnp.concatenate([planned, rand]))
+    reward, info = E.batch_grasp(env, both, jnp.concatenate([planned, rand]))
     reward = np.asarray(reward)
     sim_s = time.time() - t0
     lines = ["| block | name | split | predefined grasp | lift (m) | random grasp | lift (m) |",

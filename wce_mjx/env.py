@@ -347,6 +347,15 @@ class GraspEnv:
         self._part_valid = jnp.asarray(t.part_valid)
         self._d0 = mjx.make_data(self.mx, impl="jax") if self._warp is None else None
 
+    # An env is a pure function of its config and the loaded object set (cached per file and
+    # modification time, `blocks.load`): equal envs share the compiled `batch_*` programs.
+    def __eq__(self, other: object) -> bool:
+        return (type(other) is type(self) and other.config == self.config
+                and other.objects is self.objects)
+
+    def __hash__(self) -> int:
+        return hash((type(self), self.config, id(self.objects)))
+
     # ------------------------------------------------------------------ model per block
     def _differing_fields(self, models: list[mujoco.MjModel]) -> tuple[str, ...]:
         m0 = models[0]
@@ -627,6 +636,30 @@ def obs_shape(config: EnvConfig) -> tuple[int, int, int]:
     """Shape of one observation (`GraspEnv.observe`): (S, S, 4), RGB + depth, uint8."""
     s = config.camera.image_size
     return (s, s, 4)
+
+
+# ----------------------------------------------------------------------------- batched programs
+# Jitted vmaps of the env's functions with the env a static argument: one trace and compile
+# per (equal) env and batch shape for the whole process, whoever calls.
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def batch_reset(env: GraspEnv, keys: jax.Array, block_ids: jax.Array) -> State:
+    """`env.reset` over keys [B, 2] and block ids int32 [B]: states with leading [B]."""
+    return jax.vmap(env.reset)(keys, block_ids)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def batch_observe(env: GraspEnv, states: State) -> jax.Array:
+    """`env.observe` over states with leading [B]: uint8 [B, S, S, 4]."""
+    return jax.vmap(env.observe)(states)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def batch_grasp(env: GraspEnv, states: State, actions: jax.Array
+                ) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """`env.grasp` over states with leading [B] and actions f32 [B, 3]: (reward [B], info)."""
+    return jax.vmap(env.grasp)(states, actions)
 
 
 @dataclasses.dataclass(frozen=True)

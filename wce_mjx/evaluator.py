@@ -12,6 +12,7 @@ critic towards (scored with `stats.roc_auc`). Table I is `wce_mjx.evaluate`, its
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from wce_mjx import search, sharding, stats
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig, TrainConfig
-from wce_mjx.env import GraspEnv, GraspTask
+from wce_mjx.env import GraspEnv, GraspTask, batch_grasp, batch_observe, batch_reset
 from wce_mjx.networks import Networks
 
 SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
@@ -57,8 +58,8 @@ def make_episodes(env: Any, cfg: EvalConfig, block_ids: tuple[int, ...] | None =
     ids = np.repeat(np.asarray(env.block_ids if block_ids is None else block_ids, np.int32),
                     cfg.episodes)
     keys = jax.random.split(jax.random.PRNGKey(cfg.placement_seed), len(ids))
-    states = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(ids))
-    obs = jax.jit(jax.vmap(env.observe))(states)
+    states = batch_reset(env, keys, jnp.asarray(ids))
+    obs = batch_observe(env, states)
     return Episodes(block_ids=ids, states=states, obs=obs)
 
 
@@ -110,18 +111,31 @@ def uniform_grasps(task: Any, key: jax.Array, n: int, batch: int) -> dict[str, n
     [n, S, S, 4], action [n, 3], reward [n] (host arrays), simulated `batch` at a time
     (at most `grasp_batch` allows)."""
     batch = grasp_batch(batch)
-
-    @jax.jit
-    def one(k):
-        k_reset, k_act, k_step = jax.random.split(k, 3)
-        carry = task.reset(k_reset, batch)
-        obs = task.observe(carry)
-        a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
-        return task.step(carry, obs, a, k_step)[1]
-
-    parts = [jax.device_get(one(k)) for k in jax.random.split(key, -(-n // batch))]
+    parts = [jax.device_get(_uniform_grasps(task, batch, k))
+             for k in jax.random.split(key, -(-n // batch))]
     cat = lambda f: np.concatenate([getattr(p, f) for p in parts])[:n]  # noqa: E731
     return {"obs": cat("obs"), "action": cat("action"), "reward": cat("reward")}
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _uniform_grasps(task: Any, batch: int, key: jax.Array) -> Any:
+    k_reset, k_act, k_step = jax.random.split(key, 3)
+    carry = task.reset(k_reset, batch)
+    obs = task.observe(carry)
+    a = jax.random.uniform(k_act, (batch, task.action_dim), minval=-1.0, maxval=1.0)
+    return task.step(carry, obs, a, k_step)[1]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def seed_actor(nets: Networks, params: Any, obs: jax.Array) -> jax.Array:
+    """Actions [S, B, 3] of seed-stacked actor params (leading [S]) on obs [B, ...]."""
+    return jax.vmap(nets.actor, in_axes=(0, None))(params, obs)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def seed_critic(nets: Networks, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """Q [S, B] of seed-stacked critic params (leading [S]) on obs [B, ...], action [B, 3]."""
+    return jax.vmap(nets.critic, in_axes=(0, None, None))(params, obs, action)
 
 
 class Evaluator:
@@ -130,13 +144,12 @@ class Evaluator:
     def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
                  mesh: Any = None):
         self.env, self.nets, self.params, self.cfg, self.mesh = env, nets, params, cfg, mesh
-        self._actor = jax.jit(jax.vmap(nets.actor, in_axes=(0, None)))
-        self._grasp = jax.jit(jax.vmap(env.grasp))
 
     def _policy(self, params: Any, episodes: Episodes) -> jax.Array:
         """Actions [S, E, 3] of seed-stacked actor-architecture params."""
         n = len(episodes.block_ids)
-        per_chunk = lambda o: jnp.swapaxes(self._actor(params, o), 0, 1)  # noqa: E731  [E', S, 3]
+        per_chunk = lambda o: jnp.swapaxes(  # noqa: E731  [E', S, 3]
+            seed_actor(self.nets, params, o), 0, 1)
         return jnp.swapaxes(chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
                                      mesh=self.mesh), 0, 1)
 
@@ -167,8 +180,8 @@ class Evaluator:
         states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
             (s * e, *x.shape[1:])), episodes.states)
         flat = actions.reshape(s * e, 3)
-        reward, _ = chunked(self._grasp, s * e, grasp_batch(self.cfg.grasp_chunk), states, flat,
-                             mesh=self.mesh)
+        reward, _ = chunked(functools.partial(batch_grasp, self.env), s * e,
+                            grasp_batch(self.cfg.grasp_chunk), states, flat, mesh=self.mesh)
         return np.asarray(reward).reshape(s, e)
 
 
@@ -189,7 +202,6 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
     of the training blocks (does it rank grasps it was not steered towards?)."""
     ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
     ev = Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
-    q_of = jax.jit(jax.vmap(nets.critic, in_axes=(0, None, None)))  # [S, n]
     cache: dict[str, Any] = {}
 
     def progress(state: Any) -> dict[str, np.ndarray]:
@@ -210,7 +222,7 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
             out[f"test_{name}_success"] = r[:, test].mean(axis=1)
         if cfg.eval_auc_grasps:
             g = cache["grasps"]
-            q = chunked(lambda o, a: q_of(state.agent.critic, o, a).T,
+            q = chunked(lambda o, a: seed_critic(nets, state.agent.critic, o, a).T,
                                  len(g["reward"]), 256, g["obs"], g["action"])  # [n, S]
             out["critic_auc"] = np.array([stats.roc_auc(qs, g["reward"])
                                           for qs in np.asarray(q).T])

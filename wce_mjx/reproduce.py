@@ -65,6 +65,7 @@ from wce_mjx import (
     train,
 )
 from wce_mjx.config import ConfigError, EvalConfig, TrainConfig
+from wce_mjx.env import batch_grasp
 
 STAGES = ("ddpg", "table1", "ablation", "figures", "sl", "table1_sl", "export")
 ABLATION_ONLY = tuple(v for v in ablate.VARIANTS if v not in evaluate.APPROACHES)
@@ -235,7 +236,6 @@ class Evaluation:
         self.episodes = evaluator.make_episodes(self.env, plan.eval)
         # one grasp program for every approach and seed: fixed, padded chunks
         self.chunk = evaluator.grasp_batch(plan.eval.grasp_chunk)
-        self._grasp = jax.jit(jax.vmap(self.env.grasp))
 
     def reload(self) -> None:
         """The run's newest parameters (after a training stage)."""
@@ -272,7 +272,7 @@ class Evaluation:
                 idx = np.concatenate([episode[lo:hi], np.repeat(episode[hi - 1], pad)])
                 a = np.concatenate([flat[lo:hi], np.repeat(flat[hi - 1:hi], pad, 0)])
                 states = jax.tree_util.tree_map(lambda x, idx=idx: x[idx], self.episodes.states)
-                r, _ = self._grasp(states, jax.numpy.asarray(a))
+                r, _ = batch_grasp(self.env, states, jax.numpy.asarray(a))
                 rewards[lo:hi] = np.asarray(r)[: hi - lo] > 0.5
                 state.arrays[f"rewards/{name}"] = rewards
                 state.save()

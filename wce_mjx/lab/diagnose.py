@@ -32,6 +32,7 @@ import numpy as np
 from wce_mjx import blocks, cli, evaluate, evaluator, runs
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.ddpg import saturated_share
+from wce_mjx.env import batch_grasp
 from wce_mjx.report import meta_for, unfinished_note
 
 
@@ -63,13 +64,12 @@ def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: 
 
 def random_grasp_success(env: Any, n: int, key: jax.Array) -> dict[int, float]:
     """Success rate of n uniform random grasps (x, y, yaw) per block, placements uniform."""
-    grasp = jax.jit(jax.vmap(env.grasp))
     out = {}
     for b in blocks.catalog():
         key, k_place, k_act = jax.random.split(key, 3)
         states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_place, n), b.id)
         actions = jax.random.uniform(k_act, (n, 3), minval=-1.0, maxval=1.0)
-        out[b.id] = float(jnp.mean(grasp(states, actions)[0]))
+        out[b.id] = float(jnp.mean(batch_grasp(env, states, actions)[0]))
     return out
 
 

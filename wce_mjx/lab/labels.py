@@ -15,6 +15,7 @@ Writes labels.json and labels.md into --out.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -27,7 +28,7 @@ import numpy as np
 
 from wce_mjx import cli, evaluator, runs, sl, stats
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, EvalConfig
-from wce_mjx.env import GraspEnv
+from wce_mjx.env import GraspEnv, batch_grasp
 
 
 def label_outcomes(env: GraspEnv, episodes: evaluator.Episodes) -> tuple[np.ndarray, np.ndarray]:
@@ -43,9 +44,8 @@ def label_outcomes(env: GraspEnv, episodes: evaluator.Episodes) -> tuple[np.ndar
     e, g = valid.shape
     states = jax.tree_util.tree_map(lambda x: jnp.repeat(x, g, axis=0), episodes.states)
     flat = targets.reshape(e * g, 3)
-    grasp = jax.jit(jax.vmap(env.grasp))
     batch = evaluator.grasp_batch(e * g)
-    reward, _ = evaluator.chunked(grasp, e * g, batch, states, flat)
+    reward, _ = evaluator.chunked(functools.partial(batch_grasp, env), e * g, batch, states, flat)
     return np.asarray(reward).reshape(e, g), used
 
 
