@@ -43,9 +43,10 @@ body_inertia, body_iquat, body_subtreemass, body_invweight0, ...; found by compa
 construction, see `GraspEnv.block_fields`) is stacked into an [N, ...] table, and so are the
 convex meshes of the P part slots (MJX's `mesh_convex`, padded to one size per slot by
 repeating vertices, faces and edges, which changes no support or separating-axis test); all
-are gathered by block id inside `grasp` (`Model.tree_replace`), so `jax.jit(jax.vmap(
-env.grasp))` runs a batch that mixes objects with one compile, and equals native MuJoCo on
-each object's own MjModel (the same physics: outcomes agree, tests/test_objects.py).
+are gathered by block id inside `grasp` (`Model.tree_replace`), so `batch_grasp` (the
+jitted vmap of `grasp`) runs a batch that mixes objects with one compile, and equals native
+MuJoCo on each object's own MjModel (the same physics: outcomes agree,
+tests/test_objects.py).
 EnvConfig.impl = "warp" runs the same episodes on MuJoCo Warp instead of MJX's JAX
 implementation (wce_mjx/mjwarp.py, docs/warp.md; tests/test_warp.py).
 
