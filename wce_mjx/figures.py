@@ -25,6 +25,7 @@ import numpy as np
 
 from wce_mjx import blocks, cli, evaluate, report, runs, search
 from wce_mjx.config import SearchConfig
+from wce_mjx.env import batch_observe, batch_reset
 
 
 def pyplot() -> Any:
@@ -111,8 +112,10 @@ def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TE
          seed: int = 0) -> dict[str, Any]:
     """Fig. 1 for one placement of `block_id` (a test block by default)."""
     plt = pyplot()
-    state = env.reset(jax.random.PRNGKey(seed), block_id)
-    obs = env.observe(state)
+    env.objects.index(block_id)  # ValueError for an id outside the env's set
+    states = batch_reset(env, jax.random.PRNGKey(seed)[None], jnp.asarray([block_id], jnp.int32))
+    obs = batch_observe(env, states)[0]  # one program each, not one per eager op
+    state = jax.tree_util.tree_map(lambda x: x[0], states)
     qmax, _ = q_map(nets, critic, obs)
     half = env.config.workspace_half
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
