@@ -32,7 +32,7 @@ import numpy as np
 from wce_mjx import blocks, cli, evaluate, evaluator, runs
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.ddpg import saturated_share
-from wce_mjx.env import batch_grasp
+from wce_mjx.env import batch_grasp, batch_reset
 from wce_mjx.report import meta_for, unfinished_note
 
 
@@ -67,7 +67,8 @@ def random_grasp_success(env: Any, n: int, key: jax.Array) -> dict[int, float]:
     out = {}
     for b in blocks.catalog():
         key, k_place, k_act = jax.random.split(key, 3)
-        states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_place, n), b.id)
+        env.objects.index(b.id)  # ValueError for a block outside the env's set
+        states = batch_reset(env, jax.random.split(k_place, n), jnp.full(n, b.id, jnp.int32))
         actions = jax.random.uniform(k_act, (n, 3), minval=-1.0, maxval=1.0)
         out[b.id] = float(jnp.mean(batch_grasp(env, states, actions)[0]))
     return out
