@@ -4,14 +4,24 @@ Every field of a (nested) config becomes a flag named by its dotted path, e.g.
 `--ddpg.batch_size 64` or `--env.camera.image_size 32`. Tuples take comma-separated values
 (`--net.hidden 64,32`), booleans take true/false. A preset supplies the starting values;
 flags override them. `--help` lists every flag with its paper default.
+
+`Command` is the one way a `main` is written: the flags that several commands share (`--run`,
+`--out`, `--blocks`, `--time-limit`) are defined here once, with one rule each, and errors
+end a command one way: bad input (ConfigError, raised before anything compiles) prints one
+line and exits with status 2, a missing or corrupt run (CheckpointError, and what else a
+command names as a failure of its run) prints one line and returns 1. Nothing else is caught,
+so a bug keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import sys
 import typing
 from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
 from typing import Any
 
 from wce_mjx.config import ConfigError
@@ -23,8 +33,8 @@ class ArgumentParser(argparse.ArgumentParser):
     matters)."""
 
     def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n(run `{self.prog} --help` for every "
-                     f"flag and its default)\n")
+        self.exit(2, f"{self.prog}: error: {message} (`{self.prog} --help` lists every flag "
+                     f"and its default)\n")
 
 
 def _fields(cls: type, prefix: str = "") -> Iterator[tuple[str, type, Any]]:
@@ -127,3 +137,93 @@ def from_dict(cls: type, data: Mapping[str, Any]) -> Any:
         else:
             kwargs[k] = v
     return cls(**kwargs)
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+class Command:
+    """A command line: its parser, the shared flags it takes, and `run`, which turns errors
+    into exit statuses (module docstring). Build it, add flags, then `run(body, argv)`."""
+
+    def __init__(self, prog: str, description: str, **kwargs: Any):
+        self.parser = ArgumentParser(prog=prog, description=description, **kwargs)
+        self.prog = prog
+
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        """A flag of this command alone (argparse's add_argument)."""
+        self.parser.add_argument(*args, **kwargs)
+
+    def add_configs(self, cls: type, skip: tuple[str, ...] = ()) -> None:
+        """A flag per field of the config dataclass `cls` (`add_config_args`)."""
+        add_config_args(self.parser, cls, skip)
+
+    def add_run(self, default: str | None = "latest", several: bool = True,
+                help: str = "") -> None:
+        """--run: a trained run folder (a name under experiments/runs/, a path or 'latest');
+        with `several`, a comma-separated list of runs of one experiment whose seeds are
+        evaluated together (`params.load_runs`)."""
+        what = ("run folder(s): a name under experiments/runs/, a path, or 'latest'"
+                + ("; several, comma-separated, are seeds of one experiment evaluated "
+                   "together" if several else ""))
+        self.parser.add_argument("--run", default=default, required=default is None,
+                                 help=f"{what}{'; ' + help if help else ''}")
+
+    def add_out(self, help: str = "results folder (default experiments/results/<run>)"
+                ) -> None:
+        self.parser.add_argument("--out", default=None, help=help)
+
+    def add_blocks(self, help: str = "object set file (docs/objects.md); default: the "
+                                     "paper's 18 blocks (assets/blocks.json)") -> None:
+        """--blocks PATH (see `objects`)."""
+        self.parser.add_argument("--blocks", default=None, metavar="PATH", help=help)
+
+    def add_time_limit(self, help: str) -> None:
+        """--time-limit MIN (see `time_limit_s`)."""
+        self.parser.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+                                 help=help)
+
+    def parse(self, argv: list[str] | None) -> argparse.Namespace:
+        return self.parser.parse_args(argv)
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.parser.error(message)
+
+    def run(self, body: Callable[[argparse.Namespace], int], argv: list[str] | None,
+            failures: tuple[type[BaseException], ...] = ()) -> int:
+        """Parse `argv` and return body(args): ConfigError or ObjectSetError (a bad object
+        set file) -> one line, exit 2 (SystemExit);
+        CheckpointError or one of `failures` -> one line on stderr, return 1."""
+        from wce_mjx.blocks import ObjectSetError
+        from wce_mjx.checkpoints import CheckpointError  # orbax: imported only when run
+        args = self.parse(argv)
+        try:
+            return body(args)
+        except (ConfigError, ObjectSetError) as e:
+            self.parser.error(str(e))
+        except (CheckpointError, *failures) as e:
+            print(f"{self.prog}: error: {e}", file=sys.stderr)
+            return 1
+
+
+def time_limit_s(args: argparse.Namespace) -> float | None:
+    """--time-limit in seconds (None when not given); ConfigError unless > 0 and finite."""
+    minutes = getattr(args, "time_limit", None)
+    if minutes is None:
+        return None
+    if not (minutes > 0 and math.isfinite(minutes)):
+        raise ConfigError(f"--time-limit must be a number of minutes > 0, got {minutes}")
+    return 60.0 * minutes
+
+
+def objects(args: argparse.Namespace, given: dict[str, Any], field: str = "env.objects"
+            ) -> dict[str, Any]:
+    """The config overrides `given` with --blocks as the object set `field`. The one rule:
+    --blocks and --env.objects together must name the same file, else ConfigError."""
+    path = getattr(args, "blocks", None)
+    if path is None:
+        return given
+    if field in given and Path(given[field]).resolve() != Path(path).resolve():
+        raise ConfigError(f"--blocks ({path}) and --{field} ({given[field]}) name different "
+                          f"object sets; give one of them")
+    return {**given, field: path}

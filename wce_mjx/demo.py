@@ -115,18 +115,17 @@ def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(prog="python -m wce_mjx.demo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--world-only", action="store_true", help="only step 1 (the world)")
-    parser.add_argument("--out", default=str(OUT), help="folder for step 1's files")
-    parser.add_argument("--blocks", default="", metavar="PATH",
-                        help="object set file (docs/objects.md); default: the "
-                             "paper's 18 blocks")
-    args = parser.parse_args(argv)
-    try:
-        blocks.load(args.blocks)  # a bad set file fails here, before any compile
-    except blocks.ObjectSetError as e:
-        parser.error(f"--blocks: {e}")
+    cmd = cli.Command(prog="python -m wce_mjx.demo", description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    cmd.add("--world-only", action="store_true", help="only step 1 (the world)")
+    cmd.add("--out", default=str(OUT), help="folder for step 1's files")
+    cmd.add_blocks()
+    return cmd.run(_main, argv)
+
+
+def _main(args: argparse.Namespace) -> int:
+    args.blocks = args.blocks or ""
+    blocks.load(args.blocks)  # a bad set file fails here, before any compile
     out = Path(args.out)
     print("1/2 the world: observations, grasps, a grasp video ...", flush=True)
     w = world_demo(out, objects=args.blocks)

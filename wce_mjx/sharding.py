@@ -27,6 +27,8 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from wce_mjx.config import ConfigError
+
 AXIS = "batch"
 
 
@@ -47,13 +49,14 @@ def resolve_devices(requested: int | None, batch: int | None = None,
     """
     available = jax.device_count()
     if requested is not None and not 1 <= requested <= available:
-        raise ValueError(f"devices: must be in 1..{available} (devices present), got {requested}")
+        raise ConfigError(f"--devices: must be in 1..{available} (devices present), "
+                          f"got {requested}")
     if batch is None:
         return requested or available
     if requested is None:
         return max(d for d in range(1, min(available, batch) + 1) if batch % d == 0)
     if batch % requested:
-        raise ValueError(f"devices: {what} ({batch}) must be a multiple of devices "
+        raise ConfigError(f"--devices: {what} ({batch}) must be a multiple of devices "
                          f"({requested}); use --devices {math.gcd(batch, requested)}")
     return requested
 

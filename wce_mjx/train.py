@@ -342,74 +342,56 @@ def train(cfg: TrainConfig, run_dir: Path, max_chunks: int | None = None,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(
+    cmd = cli.Command(
         prog="python -m wce_mjx.train",
         description="Train DDPG (all seeds in one compiled program) and the SL baseline on the "
                     "grasping world. Any config field can be overridden, e.g. "
                     "--ddpg.batch_size 64 --env.camera.image_size 64.")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
-                        help="starting values: 'paper' (the paper's settings, default), "
-                             "'cpu' (the paper's run scaled down to 2 CPU cores: 32x32 images, "
-                             "batch 32, 3,200 iterations, about 7 minutes) or 'smoke' (32x32 "
-                             "images, small batches, 128 iterations: the pipeline in a few "
-                             "minutes)")
-    parser.add_argument("--resume", metavar="RUN",
-                        help="continue a stopped run (folder name under experiments/runs/, a "
-                             "path, or 'latest'); takes its config from the run folder")
-    parser.add_argument("--export", metavar="RUN",
-                        help="write a run's final parameters alone to <run>/export/ (for "
-                             "evaluating on another machine) and exit")
-    parser.add_argument("--time-limit", type=float, default=None, metavar="MIN",
-                        help="stop after the first chunk that ends past MIN minutes of "
-                             "wall-clock, with a checkpoint; continue later with --resume (for "
-                             "job slots of fixed length)")
-    parser.add_argument("--blocks", default=None, metavar="PATH",
-                        help="object set file to train on (docs/objects.md); "
-                             "the same as --env.objects; default: the paper's 18 blocks "
-                             "(assets/blocks.json)")
-    parser.add_argument("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
-    sharding.add_device_args(parser)
-    cli.add_config_args(parser, TrainConfig, skip=("preset",))
-    args = parser.parse_args(argv)
+    cmd.add("--preset", choices=sorted(PRESETS), default="paper",
+            help="starting values: 'paper' (the paper's settings, default), 'cpu' (the "
+                 "paper's run scaled down to 2 CPU cores: 32x32 images, batch 32, 3,200 "
+                 "iterations, about 7 minutes) or 'smoke' (32x32 images, small batches, 128 "
+                 "iterations: the pipeline in a few minutes)")
+    cmd.add("--resume", metavar="RUN",
+            help="continue a stopped run (folder name under experiments/runs/, a path, or "
+                 "'latest'); takes its config from the run folder")
+    cmd.add("--export", metavar="RUN",
+            help="write a run's final parameters alone to <run>/export/ (for evaluating on "
+                 "another machine) and exit")
+    cmd.add_time_limit("stop after the first chunk that ends past MIN minutes of wall-clock, "
+                       "with a checkpoint; continue later with --resume (for job slots of "
+                       "fixed length)")
+    cmd.add_blocks("object set file to train on (docs/objects.md); the same as "
+                   "--env.objects; default: the paper's 18 blocks (assets/blocks.json)")
+    cmd.add("--max-chunks", type=int, default=None, help=argparse.SUPPRESS)
+    sharding.add_device_args(cmd.parser)
+    cmd.add_configs(TrainConfig, skip=("preset",))
+    return cmd.run(_main, argv, failures=(NaNLoss,))
+
+
+def _main(args: argparse.Namespace) -> int:
     sharding.setup(args)
     if args.export:
-        try:
-            print(f"exported to {params.export(resolve_run(args.export))}")
-        except (ConfigError, checkpoints.CheckpointError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 1
+        print(f"exported to {params.export(resolve_run(args.export))}")
         return 0
-    if args.time_limit is not None and args.time_limit <= 0:
-        parser.error(f"--time-limit must be > 0 minutes, got {args.time_limit}")
-    try:
-        given = cli.overrides(args, TrainConfig, skip=("preset",))
-        if args.blocks is not None:
-            if "env.objects" in given and given["env.objects"] != args.blocks:
-                raise ConfigError("--blocks and --env.objects name different object sets")
-            given["env.objects"] = args.blocks
-        if args.resume:
-            if given:
-                raise ConfigError(f"--resume takes the run's own config; do not also pass "
-                                  f"{', '.join('--' + k for k in given)}")
-            run_dir = resolve_run(args.resume)
-            cfg = load_config(run_dir)  # validated
-        else:
-            cfg = cli.apply(PRESETS[args.preset](), given)
-            cfg.validate()
-            name = cfg.run_name or f"{cfg.preset}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-            run_dir = RUNS / name
-            if (run_dir / "config.json").exists():
-                raise ConfigError(f"run_name: {run_dir} already exists; use --resume {name}")
-        sharding.resolve_devices(args.devices, cfg.seeds, "seeds")
-    except (ConfigError, ValueError) as e:
-        parser.error(str(e))
+    limit_s = cli.time_limit_s(args)
+    given = cli.objects(args, cli.overrides(args, TrainConfig, skip=("preset",)))
+    if args.resume:
+        if given:
+            raise ConfigError(f"--resume takes the run's own config; do not also pass "
+                              f"{', '.join('--' + k for k in given)}")
+        run_dir = resolve_run(args.resume)
+        cfg = load_config(run_dir)  # validated
+    else:
+        cfg = cli.apply(PRESETS[args.preset](), given)
+        cfg.validate()
+        name = cfg.run_name or f"{cfg.preset}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+        run_dir = RUNS / name
+        if (run_dir / "config.json").exists():
+            raise ConfigError(f"run_name: {run_dir} already exists; use --resume {name}")
+    sharding.resolve_devices(args.devices, cfg.seeds, "seeds")
     print(f"run folder: {run_dir}")
-    try:
-        summary = train(cfg, run_dir, args.max_chunks, args.devices,
-                        None if args.time_limit is None else 60.0 * args.time_limit)
-    except (checkpoints.CheckpointError, NaNLoss) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    summary = train(cfg, run_dir, args.max_chunks, args.devices, limit_s)
     if summary.get("stopped"):
         print(f"stopped; continue with: python -m wce_mjx.train --resume {run_dir}")
         return 130

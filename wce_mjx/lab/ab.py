@@ -101,11 +101,11 @@ def windows(metrics: Path, late_after: int, width: int) -> tuple[list[dict[str, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(prog="python -m wce_mjx.lab.ab",
-                                description="Summaries of the CPU A/Bs from their runs' "
-                                            "metrics.jsonl (small wce_mjx.train runs, diagnosed "
-                                            "by wce_mjx.lab.diagnose).")
-    sub = parser.add_subparsers(dest="command", required=True)
+    cmd = cli.Command(prog="python -m wce_mjx.lab.ab",
+                      description="Summaries of the CPU A/Bs from their runs' metrics.jsonl "
+                                  "(small wce_mjx.train runs, diagnosed by "
+                                  "wce_mjx.lab.diagnose).")
+    sub = cmd.parser.add_subparsers(dest="command", required=True)
     cmp = sub.add_parser("compare", help="two arms: late collected-grasp success, Fisher test "
                                          "-> RES/summary.{json,md}")
     cmp.add_argument("res", help="results folder with one subfolder per arm")
@@ -118,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     for p in (cmp, win):
         p.add_argument("--late-after", type=int, default=1280,
                        help="iteration after which the schedules have ended (default 1280)")
-    args = parser.parse_args(argv)
+    return cmd.run(_main, argv)
+
+
+def _main(args: Any) -> int:
     res = Path(args.res)
     if args.command == "windows":
         if not (res / "metrics.jsonl").exists():

@@ -45,13 +45,14 @@ from typing import Any
 import numpy as np
 
 from wce_mjx import cli, figures, report, runs, stats
+from wce_mjx.config import ConfigError
 
 RUNS = runs.RUNS
 PAIRED = ("DDPG-WCE", "DDPG")  # approaches of each run tested against the reference's WCE
 EXECUTION_ONLY = ("search_chunk", "grasp_chunk")  # eval fields that do not change outcomes
 
 
-class CompareError(ValueError):
+class CompareError(ConfigError):
     pass
 
 
@@ -432,7 +433,7 @@ def _pairs(items: list[str], what: str) -> list[tuple[str, Path]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(
+    cmd = cli.Command(
         prog="python -m wce_mjx.lab.compare",
         description="Compare evaluated runs (e.g. the search_in_training modes) against a "
                     "reference run on the same evaluation episodes: success per run and "
@@ -442,39 +443,39 @@ def main(argv: list[str] | None = None) -> int:
         epilog="Differences carry a 95% normal interval on the per-episode paired "
                "differences, pooled over seeds. Stops (status 2) before writing anything if "
                "the runs' evaluation configs, env configs, seed counts or block ids differ.")
-    parser.add_argument("runs", nargs="+", metavar="LABEL=RESULTS_DIR",
-                        help="results folder of an evaluated run (table1.json and "
-                             "table1_outcomes.npz from wce_mjx.evaluate); LABEL defaults to the "
-                             "folder name. metrics.jsonl is read from RESULTS_DIR, else from "
-                             "experiments/runs/<run>/")
-    parser.add_argument("--reference", default=None,
-                        help="label of the reference run (default: the first)")
-    parser.add_argument("--metrics", action="append", default=[], metavar="LABEL=PATH",
-                        help="metrics.jsonl of run LABEL (repeatable); config.json beside it "
-                             "is read too")
-    parser.add_argument("--table", default="table1",
-                        help="evaluation file stem (default table1: table1.json, "
-                             "table1_outcomes.npz)")
-    parser.add_argument("--out", required=True, help="output folder")
-    args = parser.parse_args(argv)
-    try:
-        specs = _pairs(args.runs, "runs")
-        metrics = dict(_pairs(args.metrics, "--metrics"))
-        labels = [lab for lab, _ in specs]
-        if len(set(labels)) != len(labels):
-            raise CompareError(f"run labels must be unique, got {labels}")
-        unknown = set(metrics) - set(labels)
-        if unknown:
-            raise CompareError(f"--metrics: unknown label(s) {sorted(unknown)}; runs: {labels}")
-        ref = args.reference or labels[0]
-        if ref not in labels:
-            raise CompareError(f"--reference {ref!r} is not one of {labels}")
-        specs.sort(key=lambda s: s[0] != ref)  # the reference first, the rest in order
-        runs = [load_run(lab, p, metrics.get(lab), args.table) for lab, p in specs]
-        check_pairable(runs)
-        m = modes(runs)
-    except CompareError as e:
-        parser.error(str(e))
+    cmd.add("runs", nargs="+", metavar="LABEL=RESULTS_DIR",
+            help="results folder of an evaluated run (table1.json and "
+                 "table1_outcomes.npz from wce_mjx.evaluate); LABEL defaults to the "
+                 "folder name. metrics.jsonl is read from RESULTS_DIR, else from "
+                 "experiments/runs/<run>/")
+    cmd.add("--reference", default=None,
+            help="label of the reference run (default: the first)")
+    cmd.add("--metrics", action="append", default=[], metavar="LABEL=PATH",
+            help="metrics.jsonl of run LABEL (repeatable); config.json beside it "
+                 "is read too")
+    cmd.add("--table", default="table1",
+            help="evaluation file stem (default table1: table1.json, "
+                 "table1_outcomes.npz)")
+    cmd.add("--out", required=True, help="output folder")
+    return cmd.run(_main, argv)
+
+
+def _main(args: Any) -> int:
+    specs = _pairs(args.runs, "runs")
+    metrics = dict(_pairs(args.metrics, "--metrics"))
+    labels = [lab for lab, _ in specs]
+    if len(set(labels)) != len(labels):
+        raise CompareError(f"run labels must be unique, got {labels}")
+    unknown = set(metrics) - set(labels)
+    if unknown:
+        raise CompareError(f"--metrics: unknown label(s) {sorted(unknown)}; runs: {labels}")
+    ref = args.reference or labels[0]
+    if ref not in labels:
+        raise CompareError(f"--reference {ref!r} is not one of {labels}")
+    specs.sort(key=lambda s: s[0] != ref)  # the reference first, the rest in order
+    runs = [load_run(lab, p, metrics.get(lab), args.table) for lab, p in specs]
+    check_pairable(runs)
+    m = modes(runs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "modes.json").write_text(json.dumps(m, indent=2))

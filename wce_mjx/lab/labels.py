@@ -97,24 +97,22 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(
+    cmd = cli.Command(
         prog="python -m wce_mjx.lab.labels",
         description="Grasp every predefined SL label of every block at Table I's placements: "
                     "how often SL's targets succeed (labels.{json,md}).")
-    parser.add_argument("--episodes", type=int, default=20,
-                        help="placements per block (default 20, the CPU check's)")
-    parser.add_argument("--objects", default="",
-                        help="object set file (default: the paper's 18 blocks)")
-    parser.add_argument("--out", required=True, help="output folder")
-    args = parser.parse_args(argv)
+    cmd.add("--episodes", type=int, default=20,
+            help="placements per block (default 20, the CPU check's)")
+    cmd.add_blocks()
+    cmd.add("--out", required=True, help="output folder")
+    return cmd.run(_main, argv)
+
+
+def _main(args: Any) -> int:
     if args.episodes < 1:
-        parser.error(f"--episodes: must be >= 1, got {args.episodes}")
+        raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     # the camera changes no outcome (placements and grasps do not see it): render small
-    env_cfg = EnvConfig(objects=args.objects, camera=CameraConfig(image_size=32))
-    try:
-        env = GraspEnv(env_cfg)
-    except ConfigError as e:
-        parser.error(str(e))
+    env = GraspEnv(EnvConfig(objects=args.blocks or "", camera=CameraConfig(image_size=32)))
     t0 = time.time()
     cfg = EvalConfig(episodes=args.episodes)
     episodes = evaluator.make_episodes(env, cfg)
@@ -129,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                 "any_label_success": float(np.mean(np.any((success[m] > 0) & used[m],
                                                           axis=1)))}
     report = {"meta": {"episodes": args.episodes, "placement_seed": cfg.placement_seed,
-                       "env": cli.to_dict(env_cfg), **runs.provenance(),
+                       "env": cli.to_dict(env.config), **runs.provenance(),
                        "wall_s": time.time() - t0},
               "blocks": blocks_out, "splits": splits}
     out = Path(args.out)

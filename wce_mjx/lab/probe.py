@@ -170,25 +170,26 @@ def markdown(rep: dict[str, Any], meta: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wce_mjx.runs import provenance
-
-    parser = cli.ArgumentParser(
+    cmd = cli.Command(
         prog="python -m wce_mjx.lab.probe",
         description="Train the paper's critic alone on uniform random grasps of the training "
                     "blocks and score it on held-out random grasps (ROC AUC, log loss): can it "
                     "learn where grasps succeed from the data DDPG starts with?")
-    parser.add_argument("--out", default="experiments/results/probe",
-                        help="results folder (default experiments/results/probe)")
-    cli.add_config_args(parser, ProbeConfig)
-    args = parser.parse_args(argv)
-    try:
+    cmd.add_out("results folder (default experiments/results/probe)")
+    cmd.add_configs(ProbeConfig)
+
+    def body(args: Any) -> int:
         cfg = cli.apply(ProbeConfig(), cli.overrides(args, ProbeConfig))
         cfg.validate()
-    except (ConfigError, ValueError) as e:
-        parser.error(str(e))
-    rep = run(cfg)
+        return _write(run(cfg), Path(args.out or "experiments/results/probe"))
+
+    return cmd.run(body, argv)
+
+
+def _write(rep: dict[str, Any], out: Path) -> int:
+    from wce_mjx.runs import provenance
+
     meta = provenance()
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "probe.json").write_text(json.dumps({"meta": meta, **rep}, indent=2))
     text = markdown(rep, meta)

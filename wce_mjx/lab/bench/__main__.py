@@ -25,7 +25,7 @@ import traceback
 from pathlib import Path
 
 from wce_mjx import cli
-from wce_mjx.config import ConfigError, EnvConfig
+from wce_mjx.config import EnvConfig
 from wce_mjx.lab.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
@@ -35,8 +35,9 @@ EXTRA = ("scaling", "overhead", "profile", "step", "agree")
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(prog="python -m wce_mjx.lab.bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    cmd = cli.Command(prog="python -m wce_mjx.lab.bench", description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cmd.parser
     parser.add_argument("names", nargs="*", choices=[*NAMES, *EXTRA, []], default=[],
                         help=f"benchmarks to run (default: {', '.join(NAMES)}; also "
                              f"{', '.join(EXTRA)})")
@@ -50,7 +51,10 @@ def main(argv: list[str] | None = None) -> int:
                              "them (world, step, agree), comma-separated: jax, warp")
     parser.add_argument("--markdown", action="store_true",
                         help="only rebuild BENCHMARKS.md from the saved JSON")
-    args = parser.parse_args(argv)
+    return cmd.run(_main, argv)
+
+
+def _main(args: argparse.Namespace) -> int:
     if args.markdown:
         report.render_markdown()
         print("rebuilt BENCHMARKS.md")
@@ -58,11 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else (
         report.DEFAULT_OUT.parent / "bench-quick" if args.quick else report.DEFAULT_OUT)
     impls = tuple(x for x in args.impls.split(",") if x)
-    try:
-        for k in impls:
-            EnvConfig(impl=k).validate()  # a missing extra: one line, before any benchmark
-    except ConfigError as e:
-        parser.error(str(e))
+    for k in impls:
+        EnvConfig(impl=k).validate()  # a missing extra: one line, before any benchmark
     failed = []
     for name in args.names or NAMES:
         t0 = time.time()

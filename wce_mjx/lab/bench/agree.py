@@ -34,8 +34,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wce_mjx import cli
 from wce_mjx import env as E
-from wce_mjx.config import ConfigError, EnvConfig
+from wce_mjx.config import EnvConfig
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 OBJECTS = "assets/novel.json"
@@ -180,8 +181,9 @@ def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("warp", 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m wce_mjx.lab.bench.agree", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    cmd = cli.Command(prog="python -m wce_mjx.lab.bench.agree", description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cmd.parser
     p.add_argument("--grasps", type=int, default=GRASPS, help="random grasps per class")
     p.add_argument("--impls", default="warp,jax", help="MJX implementations beside native")
     p.add_argument("--batch", type=int, default=64, help="worlds per compiled call")
@@ -189,16 +191,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="placements of every predefined grasp")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(DEFAULT_OUT))
-    a = p.parse_args(argv)
-    impls = tuple(x for x in a.impls.split(",") if x)
-    try:
+    def body(a: argparse.Namespace) -> int:
+        impls = tuple(x for x in a.impls.split(",") if x)
         for k in impls:
             EnvConfig(objects=OBJECTS, impl=k).validate()  # a missing extra, before compiling
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    measure(a.grasps, impls, a.batch, a.seed, Path(a.out), placements=a.placements)
-    return 0
+        measure(a.grasps, impls, a.batch, a.seed, Path(a.out), placements=a.placements)
+        return 0
+
+    return cmd.run(body, argv)
 
 
 if __name__ == "__main__":
