@@ -2,6 +2,7 @@
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -113,3 +114,79 @@ def test_table1_says_when_it_is_a_smoke_test():
     empty = {"splits": {"train": {}, "test": {}}}
     assert "smoke test, not a result" in report.table1_markdown(empty, {"episodes": 2})
     assert "smoke test" not in report.table1_markdown(empty, {"episodes": 100})
+
+
+def _seed_copy(finished_run, dest, seed, **changes):
+    """The tiny run copied as if it had trained seed `seed` (same parameters), with its config
+    changed by `changes` (section -> {field: value}, or field: value)."""
+    import shutil
+
+    shutil.copytree(finished_run, dest)
+    cfg = json.loads((dest / "config.json").read_text())
+    cfg["seed"] = seed
+    for k, v in changes.items():
+        if isinstance(v, dict):
+            cfg[k].update(v)
+        else:
+            cfg[k] = v
+    (dest / "config.json").write_text(json.dumps(cfg))
+    return dest
+
+
+@pytest.mark.optimized
+def test_seeds_of_separate_runs_are_evaluated_together(finished_run, tmp_path, capsys):
+    """Two runs of one experiment (seeds 0 and 1) load as one 2-seed run, each seed the
+    parameters of its own run, and evaluate to each run's own outcomes; runs of another
+    experiment, or that share a seed, are refused before anything compiles."""
+    other = _seed_copy(finished_run, tmp_path / "seed1", 1, run_name="tiny-seed1")
+    env, nets, both, dirs = evaluate.load(f"{finished_run},{other}")
+    assert dirs == (finished_run, other) and both["seeds"] == [0, 1]
+    assert both["sl_seeds"] == [0, 1] and both["trained"] == {"ddpg": [64, 64], "sl": [32, 32]}
+    one = evaluate.load(str(finished_run))[2]
+    for k in ("actor", "critic", "sl"):
+        for x, y in zip(jax.tree_util.tree_leaves(both[k]), jax.tree_util.tree_leaves(one[k]),
+                        strict=True):
+            assert x.shape == (2, *y.shape[1:])
+            np.testing.assert_array_equal(np.asarray(x[1]), np.asarray(y[0]))
+    cfg = EvalConfig(episodes=1)
+    r2 = evaluate.evaluate(env, nets, both, cfg, ("DDPG", "DDPG-WCE"), progress=False)
+    r1 = evaluate.evaluate(env, nets, one, cfg, ("DDPG", "DDPG-WCE"), progress=False)
+    for a in ("DDPG", "DDPG-WCE"):
+        np.testing.assert_array_equal(r2[a], np.concatenate([r1[a], r1[a]]))
+    meta = report.meta_for(dirs, cfg, both, 0.0)
+    assert meta["run"] == f"{finished_run.name}+seed1" and meta["seed_ids"] == [0, 1]
+    assert "2 seed(s) (0, 1) from the runs" in report.table1_markdown(
+        stats.summarise(r2), meta)
+
+    with pytest.raises(ConfigError, match="seed"):  # the same seed twice
+        evaluate.load(f"{finished_run},{_seed_copy(finished_run, tmp_path / 'again', 0)}")
+    wider = _seed_copy(finished_run, tmp_path / "wider", 2, net={"hidden": [64, 32]})
+    with pytest.raises(ConfigError, match="net.hidden"):
+        evaluate.load(f"{finished_run},{wider}")
+    with pytest.raises(SystemExit) as e:  # the command says so in one line, status 2
+        evaluate.main(["--run", f"{finished_run},{wider}", "--episodes", "1"])
+    assert e.value.code == 2 and "not a seed of the experiment" in capsys.readouterr().err
+
+
+def test_evaluator_store_keeps_chunks_and_skips_them(tmp_path):
+    """A chunk held by the store is not computed again; new chunks are saved as they end."""
+    calls = []
+
+    def fn(x):
+        calls.append(int(x.shape[0]))
+        return x * 2
+
+    path = tmp_path / "store.npz"
+    store = evaluator.ChunkStore(path)
+    x = jax.numpy.arange(10.0)
+    a = evaluator.chunked(fn, 10, 4, x, store=store.scope("double"))
+    assert calls == [4, 4, 4] and path.exists()
+    again = evaluator.ChunkStore(path)  # another process: read back from the file
+    b = evaluator.chunked(fn, 10, 4, x, store=again.scope("double"))
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert calls == [4, 4, 4]
+    seen = []
+    fresh = evaluator.ChunkStore(None, before_chunk=seen.append)
+    evaluator.chunked(fn, 10, 4, x, store=fresh.scope("double"))
+    assert seen == ["double, items 0-4 of 10", "double, items 4-8 of 10",
+                    "double, items 8-10 of 10"]

@@ -18,7 +18,6 @@ import argparse
 import dataclasses
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +30,8 @@ from wce_mjx.env import GraspEnv
 from wce_mjx.evaluator import SEARCH_SWITCHES, Evaluator, make_episodes
 
 APPROACHES = tuple(report.PAPER_TABLE1)  # Table I's approaches, in the paper's order
+# the search switches are set per approach / variant, so no command takes them as flags
+EVAL_SKIP = ("search.actor_init", "search.weighted", "search.record_best")
 
 
 def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
@@ -52,93 +53,82 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
     return out
 
 
-def load(run: str, objects: str | None = None) -> tuple[Any, Any, dict[str, Any], Path]:
-    """(env, nets, params, run_dir) of a trained run; `objects`: evaluate on this object set
-    instead of the run's own (the networks take any object: image in, grasp out)."""
-    run_dir = runs.resolve_run(run)
-    loaded = params.load(run_dir)
+def load(run: str | Path | tuple[Path, ...], objects: str | None = None
+         ) -> tuple[Any, Any, dict[str, Any], tuple[Path, ...]]:
+    """(env, nets, params, run_dirs) of a trained run, or of several runs of one experiment
+    whose seeds are evaluated together (`run`: a comma-separated list, `runs.resolve_runs`;
+    `params.load_runs`); `objects`: evaluate on this object set instead of the run's own (the
+    networks take any object: image in, grasp out)."""
+    run_dirs = run if isinstance(run, tuple) else runs.resolve_runs(str(run))
+    loaded = params.load_runs(run_dirs)
     env_cfg = loaded["config"].env
     if objects is not None:
+        blocks.load(objects)  # a bad set file fails here, before any compile
         env_cfg = dataclasses.replace(env_cfg, objects=objects)
-    return GraspEnv(env_cfg), loaded["nets"], loaded, run_dir
+    return GraspEnv(env_cfg), loaded["nets"], loaded, run_dirs
 
 
-def add_run_args(parser: argparse.ArgumentParser) -> None:
-    """--run, --blocks and --out, as every command that reads a trained run takes them."""
-    parser.add_argument("--run", default="latest",
-                        help="run folder (name under experiments/runs/, path, or 'latest')")
-    parser.add_argument("--blocks", default=None, metavar="PATH",
-                        help="object set file to evaluate on (docs/objects.md; e.g. "
-                             "assets/novel.json adds a novel column); default: the run's own "
-                             "set (the paper's 18 blocks)")
-    parser.add_argument("--out", default=None,
-                        help="results folder (default experiments/results/<run name>)")
+def out_dir(args: argparse.Namespace, run_dirs: tuple[Path, ...]) -> Path:
+    """--out, or experiments/results/<the runs' name> (`runs.runs_name`)."""
+    return Path(args.out) if args.out else runs.RESULTS / runs.runs_name(run_dirs)
 
 
-def parse_run_args(parser: argparse.ArgumentParser, argv: list[str] | None,
-                   check: Callable[[argparse.Namespace], None] | None = None
-                   ) -> tuple[argparse.Namespace, EvalConfig, tuple[Any, Any, dict, Path]] | int:
-    """The command line shared by evaluate and ablate: --run, --out, --devices,
-    --distributed and every EvalConfig field. Bad input exits with a message (status 2)
-    before anything is compiled; a missing or corrupt run returns status 1."""
-    add_run_args(parser)
-    sharding.add_device_args(parser)
-    # the switches are set per approach / variant, so they are not flags here
-    cli.add_config_args(parser, EvalConfig, skip=("search.actor_init", "search.weighted",
-                                                  "search.record_best"))
-    args = parser.parse_args(argv)
+def run_command(prog: str, description: str) -> cli.Command:
+    """The command line shared by evaluate and ablate: --run (one run or several seeds of
+    one experiment), --blocks, --out, --devices, --distributed and every EvalConfig field but
+    the search switches (set per approach / variant)."""
+    cmd = cli.Command(prog=prog, description=description)
+    cmd.add_run()
+    cmd.add_blocks("object set file to evaluate on (docs/objects.md; e.g. assets/novel.json "
+                   "adds a novel column); default: the run's own set (the paper's 18 blocks)")
+    cmd.add_out("results folder (default experiments/results/<run name>; several runs: "
+                "their names joined by '+')")
+    sharding.add_device_args(cmd.parser)
+    cmd.add_configs(EvalConfig, skip=EVAL_SKIP)
+    return cmd
+
+
+def parse_run(args: argparse.Namespace) -> tuple[EvalConfig, tuple[Any, Any, dict, tuple]]:
+    """The EvalConfig and the loaded run(s) of `run_command`'s flags; ConfigError on bad
+    input and CheckpointError on a missing or corrupt run, both before any compile."""
     sharding.setup(args)
-    try:
-        cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig))
-        cfg.validate()
-        sharding.resolve_devices(args.devices)
-        if check is not None:
-            check(args)
-        if args.blocks is not None:
-            blocks.load(args.blocks)  # a bad set file fails here, before any compile
-        loaded = load(args.run, args.blocks)
-    except (ConfigError, ValueError) as e:
-        parser.error(str(e))
-    except Exception as e:  # missing/corrupt checkpoints
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    return args, cfg, loaded
+    cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig, skip=EVAL_SKIP))
+    cfg.validate()
+    sharding.resolve_devices(args.devices)
+    return cfg, load(args.run, args.blocks)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(
-        prog="python -m wce_mjx.evaluate",
-        description="Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run on every "
-                    "object of its set (the paper's 18 blocks, or --blocks) (Table I); "
-                    "writes experiments/results/<run>/table1.{md,json}, "
-                    "table1_per_block.csv and table1_outcomes.npz (per-episode outcomes).")
-    parser.add_argument("--approaches", default=",".join(APPROACHES),
-                        help=f"comma-separated subset of {','.join(APPROACHES)}")
+    cmd = run_command(
+        "python -m wce_mjx.evaluate",
+        "Evaluate SL, DDPG, CE, DDPG-CE and DDPG-WCE of a training run (or of several runs "
+        "of one experiment, their seeds together) on every object of its set (the paper's "
+        "18 blocks, or --blocks) (Table I); writes experiments/results/<run>/table1.{md,json}, "
+        "table1_per_block.csv and table1_outcomes.npz (per-episode outcomes).")
+    cmd.add("--approaches", default=",".join(APPROACHES),
+            help=f"comma-separated subset of {','.join(APPROACHES)}")
+    return cmd.run(_main, argv)
 
-    def check(args: argparse.Namespace) -> None:
-        bad = [a for a in args.approaches.split(",") if a and a not in APPROACHES]
-        if bad:
-            raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
 
-    parsed = parse_run_args(parser, argv, check)
-    if isinstance(parsed, int):
-        return parsed
-    args, cfg, (env, nets, params, run_dir) = parsed
+def _main(args: argparse.Namespace) -> int:
     approaches = tuple(a for a in args.approaches.split(",") if a)
+    bad = [a for a in approaches if a not in APPROACHES]
+    if bad or not approaches:
+        raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
+    cfg, (env, nets, params, run_dirs) = parse_run(args)
     if "sl" not in params and "SL" in approaches and args.approaches == ",".join(APPROACHES):
-        print(f"warning: {run_dir.name} has no SL parameters (train_sl=false, or the run "
-              f"stopped before SL); evaluating the other approaches", file=sys.stderr)
+        print(f"warning: {runs.runs_name(run_dirs)} has no SL parameters (train_sl=false, or "
+              f"the run stopped before SL); evaluating the other approaches", file=sys.stderr)
         approaches = tuple(a for a in approaches if a != "SL")
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = stats.summarise(rewards, objects=env.objects)
-    seeds = max(int(v.shape[0]) for k, v in rewards.items() if not k.startswith("_"))
-    meta = report.meta_for(run_dir, cfg, seeds, time.time() - t0, params.get("trained"))
-    out_dir = Path(args.out) if args.out else runs.RESULTS / run_dir.name
+    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0)
+    out = out_dir(args, run_dirs)
     markdown = report.table1_markdown(summary, meta)
-    report.write_results(out_dir, "table1", summary, meta, markdown, rewards)
+    report.write_results(out, "table1", summary, meta, markdown, rewards)
     print(markdown)
-    print(f"wrote {out_dir}/table1.md, table1.json, table1_per_block.csv, table1_outcomes.npz "
+    print(f"wrote {out}/table1.md, table1.json, table1_per_block.csv, table1_outcomes.npz "
           f"({time.time() - t0:.1f} s)")
     return 0
 

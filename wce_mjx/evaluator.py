@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -68,12 +70,60 @@ def seed_params(tree: Any, s: int) -> Any:
     return jax.tree_util.tree_map(lambda x: x[s], tree)
 
 
-def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> Any:
+class ChunkStore:
+    """The finished chunks of an evaluation, saved the moment each finishes (one .npz,
+    replaced atomically: a kill never leaves half a file), so that a stopped evaluation
+    continues where it was: `chunked` skips every chunk the store holds. Keys are
+    '<scope>/<lo>:<hi>' (the items a chunk covers), so a store never mixes chunkings.
+    `before_chunk(where)` runs before every chunk the store does not hold (e.g. a time limit
+    that raises); `path` None keeps the chunks in memory only."""
+
+    def __init__(self, path: Path | None, before_chunk: Callable[[str], None] | None = None):
+        self.path, self.before_chunk = path, before_chunk
+        self.arrays: dict[str, np.ndarray] = {}
+        if path is not None and path.exists():
+            with np.load(path, allow_pickle=False) as f:
+                self.arrays = {k: f[k] for k in f.files}
+
+    def scope(self, name: str) -> Scope:
+        return Scope(self, name)
+
+    def put(self, key: str, value: np.ndarray) -> None:
+        self.arrays[key] = value
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_suffix(".tmp.npz")
+            np.savez(tmp, **self.arrays)
+            tmp.replace(self.path)
+
+
+@dataclasses.dataclass(frozen=True)
+class Scope:
+    """The chunks of one computation (e.g. one approach's actions for one seed) in a store."""
+
+    store: ChunkStore
+    name: str
+
+    def get(self, lo: int, hi: int) -> np.ndarray | None:
+        return self.store.arrays.get(f"{self.name}/{lo}:{hi}")
+
+    def put(self, lo: int, hi: int, value: Any) -> None:
+        self.store.put(f"{self.name}/{lo}:{hi}", np.asarray(value))
+
+    def before(self, lo: int, hi: int, n: int) -> None:
+        if self.store.before_chunk is not None:
+            self.store.before_chunk(f"{self.name}, items {lo}-{hi} of {n}")
+
+
+def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None,
+            store: Scope | None = None) -> Any:
     """fn over the leading axis of args in chunks of `chunk` items.
 
     Every chunk is padded to the same size (so one compiled shape serves all) and, with a
     device mesh, to a multiple of the device count, then split over the devices along that
-    axis (`wce_mjx.sharding`); the padding is dropped from the outputs.
+    axis (`wce_mjx.sharding`); the padding is dropped from the outputs. With a `store` (fn
+    then returns one array), chunks held there are not computed again, and each new one is
+    put there as it finishes.
     """
     size = min(chunk, n)
     if mesh is not None:
@@ -81,6 +131,11 @@ def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> A
     outs = []
     for lo in range(0, n, chunk):
         hi = min(lo + chunk, n)
+        if store is not None and (held := store.get(lo, hi)) is not None:
+            outs.append(jnp.asarray(held))
+            continue
+        if store is not None:
+            store.before(lo, hi, n)
         pad = size - (hi - lo)
 
         def take(x, lo=lo, hi=hi, pad=pad):
@@ -90,8 +145,10 @@ def chunked(fn: Callable, n: int, chunk: int, *args: Any, mesh: Any = None) -> A
         part = [jax.tree_util.tree_map(take, a) for a in args]
         if mesh is not None:
             part = sharding.shard_batch(part, mesh)
-        out = fn(*part)
-        outs.append(jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], out))
+        out = jax.tree_util.tree_map(lambda x, m=hi - lo: x[:m], fn(*part))
+        if store is not None:
+            store.put(lo, hi, out)
+        outs.append(out)
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
 
 
@@ -138,29 +195,55 @@ def seed_critic(nets: Networks, params: Any, obs: jax.Array, action: jax.Array) 
     return jax.vmap(nets.critic, in_axes=(0, None, None))(params, obs, action)
 
 
+def seed_digest(tree: Any, s: int) -> str:
+    """A short digest of seed s's parameters (leading seed axis): the key under which a
+    store keeps what that seed computed, so changed parameters never reuse it."""
+    h = hashlib.sha1()
+    for leaf in jax.tree_util.tree_leaves(tree):
+        h.update(np.ascontiguousarray(np.asarray(leaf[s])).tobytes())
+    return h.hexdigest()[:12]
+
+
 class Evaluator:
-    """Actions of each approach and the grasp outcomes, for every seed of a run."""
+    """Actions of each approach and the grasp outcomes, for every seed of a run (or of
+    several runs of one experiment: `params.load_runs`'s params, whose 'seeds' and
+    'sl_seeds' name them)."""
 
     def __init__(self, env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
                  mesh: Any = None):
         self.env, self.nets, self.params, self.cfg, self.mesh = env, nets, params, cfg, mesh
 
-    def _policy(self, params: Any, episodes: Episodes) -> jax.Array:
+    def _scope(self, store: ChunkStore | None, what: str, tree: Any, s: int | None
+               ) -> Scope | None:
+        """The store's scope of `what` for seed index s (None: every seed at once) of the
+        seed-stacked parameters `tree`."""
+        if store is None:
+            return None
+        n = jax.tree_util.tree_leaves(tree)[0].shape[0]
+        seeds = range(n) if s is None else (s,)
+        return store.scope(f"{what}/" + "+".join(seed_digest(tree, i) for i in seeds))
+
+    def _policy(self, params: Any, episodes: Episodes, scope: Scope | None) -> jax.Array:
         """Actions [S, E, 3] of seed-stacked actor-architecture params."""
         n = len(episodes.block_ids)
         per_chunk = lambda o: jnp.swapaxes(  # noqa: E731  [E', S, 3]
             seed_actor(self.nets, params, o), 0, 1)
         return jnp.swapaxes(chunked(per_chunk, n, self.cfg.search_chunk, episodes.obs,
-                                     mesh=self.mesh), 0, 1)
+                                    mesh=self.mesh, store=scope), 0, 1)
 
-    def actions(self, approach: str, episodes: Episodes) -> jax.Array:
-        """Actions [S, E, 3] of `approach` on the evaluation set."""
+    def actions(self, approach: str, episodes: Episodes, store: ChunkStore | None = None
+                ) -> jax.Array:
+        """Actions [S, E, 3] of `approach` on the evaluation set; with a `store`, every
+        chunk (of the policy, and of each seed's search) is kept there and not recomputed."""
         cfg, n = self.cfg, len(episodes.block_ids)
         if approach == "SL":
             if "sl" not in self.params:
                 raise ConfigError("approach SL: the run has no SL checkpoint (train_sl=false)")
-            return self._policy(self.params["sl"], episodes)
-        actor = self._policy(self.params["actor"], episodes)
+            sl = self.params["sl"]
+            return self._policy(sl, episodes, self._scope(store, "actions/SL", sl, None))
+        actor_p = self.params["actor"]
+        actor = self._policy(actor_p, episodes,
+                             self._scope(store, "actions/DDPG", actor_p, None))
         if approach == "DDPG":
             return actor
         scfg = search_config(cfg.search, approach)
@@ -168,21 +251,31 @@ class Evaluator:
         out = []
         for s in range(actor.shape[0]):
             critic = seed_params(self.params["critic"], s)
+            scope = None if store is None else store.scope(  # the search starts at the actor
+                f"actions/{approach}/{seed_digest(actor_p, s)}+"
+                f"{seed_digest(self.params['critic'], s)}")
             a = chunked(lambda o, m, critic=critic: search.search_critic(
                 self.nets, critic, o, m, key, scfg)[0], n, cfg.search_chunk, episodes.obs,
-                actor[s], mesh=self.mesh)
+                actor[s], mesh=self.mesh, store=scope)
             out.append(a)
         return jnp.stack(out)
 
-    def outcomes(self, actions: jax.Array, episodes: Episodes) -> np.ndarray:
-        """Rewards [S, E] (float 0/1) of grasping with actions [S, E, 3]."""
-        s, e = actions.shape[:2]
-        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (s, *x.shape)).reshape(
-            (s * e, *x.shape[1:])), episodes.states)
-        flat = actions.reshape(s * e, 3)
-        reward, _ = chunked(functools.partial(batch_grasp, self.env), s * e,
-                            grasp_batch(self.cfg.grasp_chunk), states, flat, mesh=self.mesh)
-        return np.asarray(reward).reshape(s, e)
+    def outcomes(self, actions: jax.Array, episodes: Episodes, store: ChunkStore | None = None,
+                 name: str = "") -> np.ndarray:
+        """Rewards [S, E] (float 0/1) of grasping with actions [S, E, 3], seed by seed; with
+        a `store`, every grasp chunk is kept there under `name` and the actions' digest."""
+        out = []
+        for s in range(actions.shape[0]):
+            a = actions[s]
+            scope = None
+            if store is not None:
+                digest = hashlib.sha1(np.ascontiguousarray(np.asarray(a)).tobytes())
+                scope = store.scope(f"rewards/{name}/{digest.hexdigest()[:12]}")
+            reward = chunked(lambda st, ac: batch_grasp(self.env, st, ac)[0],
+                             len(episodes.block_ids), grasp_batch(self.cfg.grasp_chunk),
+                             episodes.states, a, mesh=self.mesh, store=scope)
+            out.append(np.asarray(reward))
+        return np.stack(out)
 
 
 # ----------------------------------------------------------------------------- during training

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wce_mjx import blocks, cli, evaluate, report, runs, search
-from wce_mjx.config import SearchConfig
+from wce_mjx.config import ConfigError, SearchConfig
 from wce_mjx.env import batch_observe, batch_reset
 
 
@@ -192,10 +192,13 @@ def ablation_bars(rates: dict[str, dict[int, float]], split: str, path: Path, ti
     plt.close(fig)
 
 
-def training_curves(run_dir: Path, path: Path) -> list[str]:
-    """Per-seed curves of every logged metric -> PNG; returns the metrics drawn."""
+def training_curves(run_dirs: Path | tuple[Path, ...], path: Path) -> list[str]:
+    """Per-seed curves of every metric logged by a run (or by several runs of one experiment,
+    each seed from its own run) -> PNG; returns the metrics drawn."""
     plt = pyplot()
-    recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x]
+    dirs = (run_dirs,) if isinstance(run_dirs, Path) else tuple(run_dirs)
+    recs = [json.loads(x) for d in dirs if (d / "metrics.jsonl").exists()
+            for x in (d / "metrics.jsonl").read_text().splitlines() if x]
     panels = [("ddpg", "critic_loss"), ("ddpg", "actor_loss"), ("ddpg", "q_mean"),
               ("ddpg", "explore_reward"), ("ddpg", "eps"), ("ddpg", "sigma"), ("ddpg", "beta"),
               ("eval", "actor_success"), ("eval", "wce_success"), ("sl", "sl_loss")]
@@ -221,37 +224,38 @@ def training_curves(run_dir: Path, path: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(prog="python -m wce_mjx.figures",
-                                     description="Draw Figs. 1, 2 and the training curves of a "
-                                                 "run into experiments/results/<run>/.")
-    parser.add_argument("--run", default="latest",
-                        help="run folder (name under experiments/runs/, path, or 'latest'); "
-                             "'none' draws only Fig. 2")
-    parser.add_argument("--out", default=None, help="results folder")
-    parser.add_argument("--block", type=int, default=blocks.TEST_IDS[0],
-                        help="block id of the Fig. 1 state, one of the run's object set "
-                             "(default: the catalog's first test block)")
-    args = parser.parse_args(argv)
+    cmd = cli.Command(prog="python -m wce_mjx.figures",
+                      description="Draw Figs. 1, 2 and the training curves of a run (or of "
+                                  "several runs of one experiment) into "
+                                  "experiments/results/<run>/.")
+    cmd.add_run(help="'none' draws only Fig. 2")
+    cmd.add_out("results folder (default experiments/results/<run name>)")
+    cmd.add("--block", type=int, default=None,
+            help="object id of the Fig. 1 state, one of the run's object set (default: the "
+                 "set's first test object)")
+    return cmd.run(_main, argv)
+
+
+def _main(args: Any) -> int:
     if args.run == "none":
         out = Path(args.out or runs.RESULTS / "figures")
         out.mkdir(parents=True, exist_ok=True)
         print(fig2(out / "fig2_ce_vs_wce.png"))
         return 0
-    try:
-        run_dir = runs.resolve_run(args.run)
-        env, nets, params, run_dir = evaluate.load(str(run_dir))
-    except Exception as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    if args.block not in env.block_ids:
-        parser.error(f"--block: {args.block} is not an object of the run's set "
-                     f"{env.objects.path.name} (ids {', '.join(map(str, env.block_ids))})")
-    out = Path(args.out) if args.out else runs.RESULTS / run_dir.name
+    env, nets, params, run_dirs = evaluate.load(args.run)
+    block = args.block
+    if block is None:
+        test = env.objects.split_ids("test")
+        block = test[0] if test else env.block_ids[0]
+    if block not in env.block_ids:
+        raise ConfigError(f"--block: {block} is not an object of the run's set "
+                          f"{env.objects.path.name} (ids {', '.join(map(str, env.block_ids))})")
+    out = Path(args.out) if args.out else runs.RESULTS / runs.runs_name(run_dirs)
     out.mkdir(parents=True, exist_ok=True)
     critic0 = jax.tree_util.tree_map(lambda x: x[0], params["critic"])
-    info = {"fig1": fig1(env, nets, critic0, out / "fig1_q_map.png", args.block),
+    info = {"fig1": fig1(env, nets, critic0, out / "fig1_q_map.png", block),
             "fig2": fig2(out / "fig2_ce_vs_wce.png"),
-            "curves": training_curves(run_dir, out / "training_curves.png")}
+            "curves": training_curves(run_dirs, out / "training_curves.png")}
     (out / "figures.json").write_text(json.dumps(info, indent=2))
     print(f"wrote {out}/fig1_q_map.png, fig2_ce_vs_wce.png, training_curves.png")
     return 0

@@ -47,11 +47,29 @@ def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
         return {k: f[k] for k in f.files}
 
 
-def meta_for(run_dir: Path, cfg: EvalConfig, seeds: int, wall_s: float,
-             trained: dict[str, list[int]] | None = None) -> dict[str, Any]:
-    """Provenance of an evaluation; `trained`: {phase: [iteration reached, iterations]}."""
-    return {"run": run_dir.name, "episodes": cfg.episodes, "seeds": seeds, "wall_s": wall_s,
-            "trained": trained or {}, "eval_config": cli.to_dict(cfg), **runs.provenance()}
+def meta_for(run_dirs: Path | tuple[Path, ...], cfg: EvalConfig, params: dict[str, Any],
+             wall_s: float) -> dict[str, Any]:
+    """Provenance of an evaluation of one run or of several runs of one experiment
+    (`params`: what `params.load_runs` gave): the run's name, the seeds evaluated, how far
+    each phase trained ({phase: [iteration reached, iterations]}), card, date, commit."""
+    dirs = (run_dirs,) if isinstance(run_dirs, Path) else tuple(run_dirs)
+    seeds = list(params.get("seeds", []))
+    out = {"run": runs.runs_name(dirs), "episodes": cfg.episodes, "seeds": len(seeds),
+           "seed_ids": seeds, "sl_seed_ids": list(params.get("sl_seeds", [])),
+           "wall_s": wall_s, "trained": params.get("trained", {}),
+           "eval_config": cli.to_dict(cfg), **runs.provenance()}
+    if len(dirs) > 1:
+        out["runs"] = [d.name for d in dirs]
+    return out
+
+
+def _seeds(meta: dict[str, Any]) -> str:
+    """'3 seed(s) (0, 1, 2)', with the runs they came from when there were several."""
+    ids = meta.get("seed_ids")
+    text = f"{meta.get('seeds', '?')} seed(s)" + (f" ({', '.join(map(str, ids))})" if ids else "")
+    if meta.get("runs"):
+        text += f" from the runs {', '.join(meta['runs'])}"
+    return text
 
 
 def unfinished_note(meta: dict[str, Any]) -> list[str]:
@@ -65,7 +83,7 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     """Table I as markdown: ours beside the paper's, per split, with the paired tests
     (`summary` from `stats.summarise`, `meta` from `meta_for`)."""
     lines = [f"# Table I: success rates ({meta.get('run', '')})", "",
-             f"{meta.get('seeds', '?')} seed(s), {meta.get('episodes', '?')} episodes per block "
+             f"{_seeds(meta)}, {meta.get('episodes', '?')} episodes per block "
              f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}.",
              "Ours: mean over seeds +- the paper's 95% interval 1.96 sqrt(p(1-p)/n) (n = episodes "
              "of the split for one seed); [min, max] over seeds. Paired: exact McNemar test of "
@@ -112,7 +130,7 @@ def ablation_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     its order, one column per split."""
     r = meta["eval_config"]["search"]["iterations"]
     lines = [f"# Ablation of WCE ({meta['run']}): R = {r}",
-             "", f"{meta['seeds']} seed(s), {meta['episodes']} episodes per block; card: "
+             "", f"{_seeds(meta)}, {meta['episodes']} episodes per block; card: "
              f"{meta['card']}; commit: {meta['commit']}.", "", *unfinished_note(meta),
              "| Variant | " + " | ".join(s.capitalize() for s in summary["splits"]) + " |",
              "|---|" + "---|" * len(summary["splits"])]

@@ -22,6 +22,7 @@ import datetime
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -93,6 +94,44 @@ def resolve_run(name: str) -> Path:
         if (cand / "config.json").exists():
             return cand
     raise ConfigError(f"run folder {name!r} not found (looked in . and {RUNS})")
+
+
+def resolve_runs(spec: str) -> tuple[Path, ...]:
+    """Run folders from a comma-separated list of what `resolve_run` takes (seeds of one
+    experiment trained in separate runs: `params.load_runs`)."""
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    if not names:
+        raise ConfigError("--run: no run folder named")
+    dirs = tuple(resolve_run(n) for n in names)
+    twice = sorted({d.name for d in dirs if dirs.count(d) > 1})
+    if twice:
+        raise ConfigError(f"--run: {', '.join(twice)} named twice")
+    return dirs
+
+
+# What a run folder keeps without its training state: config, logs and exported parameters
+# (checkpoints and TensorBoard files left out); small enough to commit or move.
+KEPT = ("config.json", "metrics.jsonl", "segments.jsonl", "summary.json", "trained_on.json",
+        EXPORT)
+
+
+def copy_run(src: Path, dst: Path) -> Path:
+    """Copy the KEPT files of run folder `src` to `dst` (replacing what `dst` had of them);
+    `dst` is then a run folder whose parameters load from its export (`params.load`)."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in KEPT:
+        a, b = src / name, dst / name
+        if a.is_dir():
+            shutil.rmtree(b, ignore_errors=True)
+            shutil.copytree(a, b)
+        elif a.exists():
+            shutil.copy(a, b)
+    return dst
+
+
+def runs_name(run_dirs: tuple[Path, ...]) -> str:
+    """The name of an evaluation of these runs: the run's own, or the names joined by '+'."""
+    return "+".join(d.name for d in run_dirs)
 
 
 # ----------------------------------------------------------------------------- logs

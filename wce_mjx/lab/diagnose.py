@@ -130,40 +130,39 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(
+    cmd = cli.Command(
         prog="python -m wce_mjx.lab.diagnose",
         description="What a trained run's actor and critic do on placements of the training "
                     "blocks (saturation, Q levels, whether the critic's ranking finds the "
                     "block), and optionally the success of uniform random grasps per block. "
                     "Writes diagnose.{json,md}.")
-    evaluate.add_run_args(parser)
-    parser.add_argument("--episodes", type=int, default=12,
-                        help="placements per training block (default 12)")
-    parser.add_argument("--samples", type=int, default=256,
-                        help="uniform actions per state for the critic (default 256)")
-    parser.add_argument("--random-grasps", type=int, default=0, metavar="N",
-                        help="also grasp N uniform random actions per block (0 = skip)")
-    parser.add_argument("--critic-auc", type=int, default=0, metavar="N",
-                        help="also score each critic on N uniform random grasps of the "
-                             "training blocks (ROC AUC, log loss; 0 = skip)")
-    parser.add_argument("--collect-batch", type=int, default=2048,
-                        help="worlds per grasp call of --critic-auc (default 2048; on a CPU "
-                             "use <= 250)")
-    parser.add_argument("--seed", type=int, default=0, help="key of the uniform samples")
-    args = parser.parse_args(argv)
+    cmd.add_run()
+    cmd.add_out()
+    cmd.add("--episodes", type=int, default=12,
+            help="placements per training block (default 12)")
+    cmd.add("--samples", type=int, default=256,
+            help="uniform actions per state for the critic (default 256)")
+    cmd.add("--random-grasps", type=int, default=0, metavar="N",
+            help="also grasp N uniform random actions per block (0 = skip)")
+    cmd.add("--critic-auc", type=int, default=0, metavar="N",
+            help="also score each critic on N uniform random grasps of the training blocks "
+                 "(ROC AUC, log loss; 0 = skip)")
+    cmd.add("--collect-batch", type=int, default=2048,
+            help="worlds per grasp call of --critic-auc (default 2048; on a CPU use <= 250)")
+    cmd.add("--seed", type=int, default=0, help="key of the uniform samples")
+    return cmd.run(_main, argv)
+
+
+def _main(args: Any) -> int:
     for name in ("episodes", "samples", "collect_batch"):
         if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')}: must be >= 1, got {getattr(args, name)}")
+            raise ConfigError(f"--{name.replace('_', '-')}: must be >= 1, "
+                              f"got {getattr(args, name)}")
     for name in ("random_grasps", "critic_auc"):
         if getattr(args, name) < 0:
-            parser.error(f"--{name.replace('_', '-')}: must be >= 0, got {getattr(args, name)}")
-    try:
-        env, nets, params, run_dir = evaluate.load(args.run)
-    except (ConfigError, ValueError) as e:
-        parser.error(str(e))
-    except Exception as e:  # missing/corrupt checkpoints
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+            raise ConfigError(f"--{name.replace('_', '-')}: must be >= 0, "
+                              f"got {getattr(args, name)}")
+    env, nets, params, run_dirs = evaluate.load(args.run)
     t0 = time.time()
     ecfg = EvalConfig(episodes=args.episodes)
     episodes = evaluator.make_episodes(env, ecfg, blocks.TRAIN_IDS)
@@ -178,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [{k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in r.items()}
              for r in seeds]
     report: dict[str, Any] = {
-        "meta": {**meta_for(run_dir, ecfg, len(seeds), 0.0, params.get("trained")),
+        "meta": {**meta_for(run_dirs, ecfg, params, 0.0),
                  "states": int(len(episodes.block_ids)), "samples": args.samples,
                  "random_grasps": args.random_grasps},
         "seeds": seeds}
@@ -190,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   jax.random.fold_in(key, 2), args.collect_batch)
         report["meta"]["critic_auc_grasps"] = args.critic_auc
     report["meta"]["wall_s"] = time.time() - t0
-    out = Path(args.out) if args.out else runs.RESULTS / run_dir.name
+    out = Path(args.out) if args.out else runs.RESULTS / runs.runs_name(run_dirs)
     out.mkdir(parents=True, exist_ok=True)
     (out / "diagnose.json").write_text(json.dumps(report, indent=2))
     text = markdown(report)

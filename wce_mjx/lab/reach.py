@@ -59,7 +59,7 @@ ARGMAX_LABEL = "critic's best of {k} uniform"
 RECOMPUTED = "CE (recomputed)"
 
 
-class ReachError(ValueError):
+class ReachError(ConfigError):
     pass
 
 
@@ -284,51 +284,44 @@ def _floats(text: str, name: str) -> tuple[float, ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.ArgumentParser(
+    cmd = cli.Command(
         prog="python -m wce_mjx.lab.reach",
         description="Success of each approach of an evaluation by the block's distance from "
                     "the workspace centre (max(|x|, |y|) of its COM), per split; with --run, "
                     "also CE from a workspace-wide start and the critic's best of K uniform "
                     "random grasps, on the same placements. Writes reach.{json,md,png}.")
-    parser.add_argument("--results", required=True,
+    cmd.add("--results", required=True,
                         help="evaluation folder (table1.json, table1_outcomes.npz)")
-    parser.add_argument("--run", default=None,
-                        help="the evaluated run (name under experiments/runs/ or path): adds "
-                             "the rows evaluated here")
-    parser.add_argument("--edges", default=",".join(f"{e:g}" for e in EDGES_CM),
+    cmd.add_run(default="", help="the evaluated run(s): adds the rows evaluated here "
+                                 "(default: none)")
+    cmd.add("--edges", default=",".join(f"{e:g}" for e in EDGES_CM),
                         help="bin edges of the distance, cm, from 0 (default %(default)s)")
-    parser.add_argument("--wide-var", default=f"{WIDE_VAR:.6g}",
+    cmd.add("--wide-var", default=f"{WIDE_VAR:.6g}",
                         help="comma-separated initial sigma^2 of the workspace-wide CE rows "
                              "(action units; default 1/3; '' = none)")
-    parser.add_argument("--argmax-k", default=",".join(map(str, ARGMAX_K)),
+    cmd.add("--argmax-k", default=",".join(map(str, ARGMAX_K)),
                         help="comma-separated K of the critic's best-of-K-uniform rows "
                              "(default %(default)s; '' = none)")
-    parser.add_argument("--seed", type=int, default=0, help="key of the uniform actions")
-    parser.add_argument("--out", required=True, help="output folder")
-    args = parser.parse_args(argv)
-    try:
-        edges_cm = _floats(args.edges, "--edges")
-        check_edges(edges_cm, "--edges (cm)")
-        edges = tuple(e / 100 for e in edges_cm)
-        wide = _floats(args.wide_var, "--wide-var")
-        if any(not (v > 0 and math.isfinite(v)) for v in wide):
-            raise ReachError(f"--wide-var: every variance must be > 0, got {list(wide)}")
-        ks = tuple(int(k) for k in _floats(args.argmax_k, "--argmax-k"))
-        if any(k < 1 for k in ks):
-            raise ReachError(f"--argmax-k: every K must be >= 1, got {list(ks)}")
-        results = Path(args.results)
-        meta, _ = evaluation_of(results)
-        loaded = evaluate.load(args.run) if args.run else None
-    except (ReachError, ConfigError) as e:
-        parser.error(str(e))
-    except Exception as e:  # missing/corrupt checkpoints
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    cmd.add("--seed", type=int, default=0, help="key of the uniform actions")
+    cmd.add("--out", required=True, help="output folder")
+    return cmd.run(_main, argv, failures=())
+
+
+def _main(args: Any) -> int:
+    edges_cm = _floats(args.edges, "--edges")
+    check_edges(edges_cm, "--edges (cm)")
+    edges = tuple(e / 100 for e in edges_cm)
+    wide = _floats(args.wide_var, "--wide-var")
+    if any(not (v > 0 and math.isfinite(v)) for v in wide):
+        raise ReachError(f"--wide-var: every variance must be > 0, got {list(wide)}")
+    ks = tuple(int(k) for k in _floats(args.argmax_k, "--argmax-k"))
+    if any(k < 1 for k in ks):
+        raise ReachError(f"--argmax-k: every K must be >= 1, got {list(ks)}")
+    results = Path(args.results)
+    meta, _ = evaluation_of(results)
+    loaded = evaluate.load(args.run) if args.run else None
     t0 = time.time()
-    try:
-        env, cfg, episodes, outcomes = placements(results)
-    except (ReachError, ConfigError) as e:
-        parser.error(str(e))
+    env, cfg, episodes, outcomes = placements(results)
     rows = {k: v for k, v in outcomes.items() if not k.startswith("_")}
     report_meta: dict[str, Any] = {
         "results": results.name, "run": meta.get("run"), "evaluated_on": meta.get("card", "?"),
@@ -336,9 +329,10 @@ def main(argv: list[str] | None = None) -> int:
         "distance": "max(|x|, |y|) of the block's COM, m", "edges_m": list(edges),
         "ce_init_sigma_m": math.sqrt(cfg.search.init_var) * env.config.workspace_half}
     if loaded is not None:
-        _, nets, params, run_dir = loaded
+        _, nets, params, run_dirs = loaded
         if params["config"].env != env.config:
-            parser.error(f"--run {args.run}: its env config differs from the evaluation's")
+            raise ConfigError(f"--run {args.run}: its env config differs from the "
+                              f"evaluation's")
         extra = new_rows(env, cfg, episodes, params, nets, wide, ks, jax.random.PRNGKey(args.seed))
         if "CE" in rows and rows["CE"].shape == extra[RECOMPUTED].shape:
             same = int(np.sum(rows["CE"] == extra[RECOMPUTED]))
@@ -346,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                                                       "episodes": int(rows["CE"].size)}
         rows.update(extra)
         report_meta.update(argmax_k=list(ks), wide_var=list(wide), uniform_seed=args.seed,
-                           run_dir=run_dir.name)
+                           run_dir=runs.runs_name(run_dirs))
     dist = block_distance(np.asarray(episodes.states.pose)[:, :2])
     rep = {"meta": {**report_meta, **runs.provenance(), "wall_s": time.time() - t0},
               "rows": summarise(rows, dist, episodes.block_ids, env.objects, edges)}
