@@ -19,7 +19,9 @@ FILES = ["table1.md", "table1.json", "table1_per_block.csv", "table1_outcomes.np
          "ablation.md", "ablation.json", "ablation_outcomes.npz", "fig4_ablation_train.png",
          "fig5_ablation_test.png", "fig1_q_map.png", "fig2_ce_vs_wce.png",
          "training_curves.png", "figures.json", "metrics.jsonl", "config.json",
-         "summary.json", "provenance.json", "reproduce.json"]
+         "provenance.json", "reproduce.json"]
+KEPT = ["config.json", "metrics.jsonl", "segments.jsonl", "summary.json", "trained_on.json",
+        "export/ddpg", "export/sl"]
 
 
 @pytest.fixture()
@@ -40,23 +42,33 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     assert reproduce.main([*TINY, "--time-limit", "0.001"]) == reproduce.STOPPED
     st = _stages(out)
     assert st["ddpg"]["status"] == "stopped" and "table1" not in st
-    assert json.loads((out / "metrics.jsonl").read_text().splitlines()[-1])["iteration"] == 16
-    assert not (out / "table1.json").exists()
+    metrics = (run_dir / "seed0" / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(metrics[-1])["iteration"] == 16
+    assert not (out / "table1.json").exists() and not (out / "seeds" / "seed0").exists()
 
     assert reproduce.main(TINY) == 0
     for f in FILES:
         assert (out / f).exists(), f
+    for f in KEPT:  # the seed is kept in the results folder, parameters included
+        assert (out / "seeds" / "seed0" / f).exists(), f
     st = _stages(out)
     assert [c["status"] for c in st["ddpg"]["calls"]] == ["stopped", "done"]
-    assert all(st[s]["status"] == "done" for s in reproduce.STAGES)
-    for s in reproduce.STAGES:  # provenance of every stage
+    assert all(st[s]["status"] == "done" for s in reproduce.STAGE_NAMES)
+    for s in reproduce.STAGE_NAMES:  # provenance of every stage
         assert {"card", "commit", "date", "wall_s"} <= set(st[s]), s
-        assert st[s]["calls"][-1]["compiles"]["count"] >= 0
-    phases = json.loads((out / "summary.json").read_text())["phases"]
+    # the first evaluation stage compiled its programs; the ablation after it found Table I's
+    # DDPG-WCE and CE in the store and computed only its three other variants
+    assert st["table1"]["calls"][-1]["compiles"]["count"] > 0
+    assert st["ablation"]["chunks_computed"] == 3 * 2  # 3 variants x (search + grasps)
+    phases = json.loads((out / "seeds" / "seed0" / "summary.json").read_text())["phases"]
     assert phases["ddpg"]["iteration"] == 64 and phases["sl"]["iteration"] == 32
+    trained_on = json.loads((out / "seeds" / "seed0" / "trained_on.json").read_text())
+    assert set(trained_on) == {"ddpg", "sl"} and "card" in trained_on["ddpg"]
     assert st["table1"]["approaches"] == ["DDPG", "CE", "DDPG-CE", "DDPG-WCE"]  # before SL
     assert st["table1_sl"]["approaches"] == list(reproduce.evaluate.APPROACHES)
-    seg = [json.loads(x) for x in (out / "segments.jsonl").read_text().splitlines()]
+    assert st["table1_sl"]["seeds"] == [0]
+    seg = [json.loads(x) for x in (out / "seeds" / "seed0" / "segments.jsonl").read_text()
+           .splitlines()]
     assert [(r["start_iteration"], r["iteration"]) for r in seg if r["phase"] == "ddpg"] == [
         (0, 16), (16, 64)]
 
@@ -69,25 +81,63 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     for v in ("DDPG-WCE", "CE"):  # the ablation's WCE and CE are Table I's episodes
         np.testing.assert_array_equal(ab[v], t1[v])
     assert set(ab) - {"_block_ids"} == set(reproduce.ablate.VARIANTS)
-    assert _stages(out)["ablation"]["reused_from_table1"] == ["CE", "DDPG-WCE"]
+    for a in ("DDPG", "DDPG-WCE"):  # the table's rows are the saved episodes' means
+        for split in ("train", "test"):
+            mask = reproduce.stats.split_mask(t1["_block_ids"], split)
+            assert table["splits"][split][a]["rate"] == pytest.approx(
+                float(t1[a][:, mask].mean())), (a, split)
 
     # finished: the same command again does nothing
     calls = {s: len(v["calls"]) for s, v in _stages(out).items()}
     assert reproduce.main(TINY) == 0
     assert {s: len(v["calls"]) for s, v in _stages(out).items()} == calls
 
-    # a results folder lost (or a run folder copied to another machine): Table I is rebuilt
-    # from the run folder's saved actions and grasps, to the same episodes
+    # a results file lost: Table I is rebuilt from the stored chunks, to the same episodes
     (out / "table1.json").unlink()
     capsys.readouterr()
     assert reproduce.main(TINY) == 0
     log = capsys.readouterr().out
     assert "ddpg: done before" in log
-    for s in reproduce.STAGES[1:]:  # the stages after one that ran again, run again
+    for s in reproduce.STAGE_NAMES[1:]:  # the stages after one that ran again, run again
         assert f"{s}: starting" in log, s
-    assert "actions of" not in log and "grasps" not in log
+    assert "chunks computed" in log and " 0 chunks computed" in log
+    assert " 1 chunks computed" not in log and " 2 chunks computed" not in log
     np.testing.assert_array_equal(report.load_outcomes(out / "table1_outcomes.npz")["SL"],
                                   t1["SL"])
+
+    # another machine with the results folder alone: nothing trains again (the seed is
+    # kept), every chunk is computed anew, and the outcomes are the same
+    shutil.rmtree(run_dir)
+    capsys.readouterr()
+    assert reproduce.main(TINY) == 0
+    log = capsys.readouterr().out
+    assert "ddpg: seed 0" not in log and "sl: seed 0" not in log
+    for a in ("SL", "DDPG", "CE", "DDPG-WCE"):
+        np.testing.assert_array_equal(report.load_outcomes(out / "table1_outcomes.npz")[a],
+                                      t1[a])
+    assert not (run_dir / "seed0" / "checkpoints").exists()
+
+
+@pytest.mark.optimized
+def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(folders):
+    """--seeds 1, then --seeds 2: seed 0 is not trained again, seed 1 is trained in its own
+    run, and Table I covers both; seed 0's rows are the episodes it had alone."""
+    run_dir, out = folders
+    assert reproduce.main(TINY) == 0
+    alone = report.load_outcomes(out / "table1_outcomes.npz")
+    stamp = (out / "seeds" / "seed0" / "export").stat().st_mtime_ns
+    two = [*TINY[:TINY.index("--seeds")], "--seeds", "2", *TINY[TINY.index("--seeds") + 2:]]
+    assert reproduce.main(two) == 0
+    both = report.load_outcomes(out / "table1_outcomes.npz")
+    assert (out / "seeds" / "seed0" / "export").stat().st_mtime_ns == stamp  # not retrained
+    assert (run_dir / "seed1" / "checkpoints" / "ddpg").exists()
+    for a in ("DDPG", "CE", "DDPG-CE", "DDPG-WCE"):
+        assert both[a].shape == (2, 18), a
+        np.testing.assert_array_equal(both[a][0], alone[a][0])
+    assert both["SL"].shape == (1, 18)  # --sl_seeds 1: SL is seed 0's alone
+    assert _stages(out)["table1_sl"]["seeds"] == [0, 1]
+    seeds = {json.loads(x)["seed"] for x in (out / "metrics.jsonl").read_text().splitlines()}
+    assert seeds == {0, 1}
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -109,20 +159,42 @@ def test_bad_input_rejected_before_compile(capsys, folders, argv, needle):
 
 def test_settings_must_match_the_run_folder_and_the_results(tmp_path, folders, capsys):
     run_dir, out = folders
-    run_dir.mkdir(parents=True)
-    cfg = reproduce.make_plan(reproduce.parser().parse_args(TINY)).train
-    (run_dir / "config.json").write_text(json.dumps(
-        reproduce.cli.to_dict(cfg) | {"seed": 3}))
+    (run_dir / "seed0").mkdir(parents=True)
+    plan = reproduce.make_plan(reproduce.command().parse(TINY))
+    (run_dir / "seed0" / "config.json").write_text(json.dumps(
+        reproduce.cli.to_dict(plan.seed_config(0)) | {"chunk": 32}))
     with pytest.raises(SystemExit):
         reproduce.main(TINY)
     err = capsys.readouterr().err
-    assert "other settings" in err and "seed (saved 3, given 0)" in err
+    assert "other settings" in err and "chunk (saved 32, given 16)" in err
     shutil.rmtree(run_dir)
     out.mkdir(parents=True)
     (out / "reproduce.json").write_text(json.dumps({"settings": {"eval": {"episodes": 7}}}))
     with pytest.raises(SystemExit):
         reproduce.main(TINY)
     assert "eval.episodes (saved 7, given 1)" in capsys.readouterr().err
+    (out / "reproduce.json").unlink()
+    run_dir.mkdir(parents=True)  # one run folder for all seeds: the layout before seed runs
+    (run_dir / "config.json").write_text(json.dumps(reproduce.cli.to_dict(plan.train)))
+    with pytest.raises(SystemExit):
+        reproduce.main(TINY)
+    assert "--run_name NEW" in capsys.readouterr().err
+
+
+def test_seed_runs_are_the_experiments_seeds(folders):
+    plan = reproduce.make_plan(reproduce.command().parse(
+        [*TINY[:TINY.index("--seeds")], "--seeds", "3", "--seed", "4",
+         *TINY[TINY.index("--seeds") + 2:]]))
+    assert plan.seeds == [4, 5, 6] and plan.sl_seeds == [4]
+    for s in plan.seeds:
+        cfg = plan.seed_config(s)
+        cfg.validate()
+        assert (cfg.seed, cfg.seeds, cfg.train_sl) == (s, 1, s == 4)
+        assert reproduce.params.experiment_diff(cfg, plan.train) == []
+        # seed s of the experiment gets the key its own run gets
+        np.testing.assert_array_equal(
+            reproduce.train.seed_keys(cfg, "ddpg")[0],
+            reproduce.train.seed_keys(plan.train, "ddpg")[s - 4])
 
 
 def test_novel_set_must_hold_the_training_objects(tmp_path, folders, capsys):

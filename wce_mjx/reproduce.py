@@ -1,37 +1,44 @@
 """`python -m wce_mjx.reproduce` (`make reproduce`): the paper's whole experiment, resumable.
 
-Stages, in order, each writing its results into the results folder the moment it ends (so any
-prefix of the run is usable on its own):
+Stages (`STAGES`), in order, each writing its results into the results folder the moment it
+ends (so any prefix of the run is usable on its own):
 
-  ddpg       DDPG for every seed (one compiled program), with progress evaluations for the
-             training curves (`wce_mjx.train.train`)
-  table1     DDPG, CE, DDPG-CE, DDPG-WCE on every object of the evaluation set (default
-             assets/novel.json: the paper's 18 blocks plus a novel column), shared placements,
-             paired McNemar tests (`wce_mjx.evaluate`'s files: table1.md/json/csv/npz)
-  ablation   WCE without each enhancement, and CE (Figs. 4, 5); DDPG-WCE and CE are table1's
-             episodes, not run twice
-  figures    Figs. 1, 2 and the training curves
-  sl         the supervised baseline (`--sl_seeds`, default 1)
-  table1_sl  Table I again with SL's row (the other rows' episodes are kept, not rerun)
-  export     the trained parameters alone, small enough to move (`<run>/export/`)
+  ddpg       DDPG, one seed after another, each its own run (`wce_mjx.train.train`), with
+             progress evaluations for the training curves; a seed trained to the end is
+             exported at once and kept in the results folder (`seeds/seed<s>/`: its config,
+             logs and parameters, small enough to commit)
+  table1     DDPG, CE, DDPG-CE, DDPG-WCE over every kept seed, on every object of the
+             evaluation set (default assets/novel.json: the paper's 18 blocks plus a novel
+             column), shared placements, paired McNemar tests (`wce_mjx.evaluate`'s files:
+             table1.md/json/csv/npz)
+  ablation   WCE without each enhancement, and CE (Figs. 4, 5; `wce_mjx.ablate.write`)
+  figures    Figs. 1, 2 and the training curves of every seed
+  sl         the supervised baseline (`--sl_seeds`, default 1), kept like DDPG's seeds
+  table1_sl  Table I again with SL's row
 
 SL comes after the DDPG results because it is the baseline: a run cut short still has
 DDPG-WCE's Table I and ablation.
 
-`provenance.json` in the results folder records, per stage, its wall-clock, the XLA programs it
-compiled (count and seconds; persistent-cache hits apart), the card, the date and the commit.
+Seeds: `--seed S --seeds N` trains seeds S .. S + N - 1, one run each (seed s of an N-seed
+run and a 1-seed run with seed s get the same keys: `train.seed_keys`). A seed kept in the
+results folder is never trained again, so a command stopped on one machine continues on
+another from the results folder alone, and a later command with a larger `--seeds` adds
+seeds; the evaluation stages then run again over all of them (`params.load_runs`).
 
-Resuming: the same command run again continues where it stopped. Training resumes from its
-newest checkpoint; an evaluation stage keeps its finished approaches and grasp chunks in
-`<run>/reproduce/`; a finished stage is skipped, unless an earlier stage had to run again.
-This holds on another machine too once the run folder is copied over (the results folder is
-rebuilt from it if missing). JAX's persistent compilation cache lives in `<run>/jax_cache/`,
-so a resumed command does not compile again.
+Resuming: the same command run again continues where it stopped. A seed's training resumes
+from its newest checkpoint (`<run>/seed<s>/`); the evaluations keep every finished chunk (of
+actions and of grasps, keyed by the parameters they came from) in `<run>/reproduce/`
+(`evaluator.ChunkStore`), so a stopped stage continues and a stage run again recomputes
+nothing it holds. JAX's persistent compilation cache lives in `<run>/jax_cache/`.
 
 `--time-limit MIN` covers the whole command: training stops after the chunk that ends past
-it (with a checkpoint), an evaluation stage after the approach or grasp chunk that ends past
-it, and no new stage starts. Exit status: 0 finished, 130 stopped by the time limit
-(resumable), 1 a run or checkpoint error, 2 bad input (reported before anything compiles).
+it (with a checkpoint), an evaluation after the chunk that ends past it, and no new seed or
+stage starts. Exit status: 0 finished, 130 stopped by the time limit (resumable), 1 a run or
+checkpoint error, 2 bad input (reported before anything compiles).
+
+`provenance.json` in the results folder records the command and, per stage, its wall-clock,
+the XLA programs it compiled (count and seconds; persistent-cache hits apart), the card, the
+date and the commit; each kept seed's `trained_on.json` says where each of its phases trained.
 """
 
 from __future__ import annotations
@@ -40,7 +47,6 @@ import argparse
 import dataclasses
 import json
 import shlex
-import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -65,10 +71,7 @@ from wce_mjx import (
     train,
 )
 from wce_mjx.config import ConfigError, EvalConfig, TrainConfig
-from wce_mjx.env import batch_grasp
 
-STAGES = ("ddpg", "table1", "ablation", "figures", "sl", "table1_sl", "export")
-ABLATION_ONLY = tuple(v for v in ablate.VARIANTS if v not in evaluate.APPROACHES)
 NOVEL_SET = blocks.ASSET.parent / "novel.json"
 STOPPED = 130
 
@@ -80,11 +83,10 @@ EXPERIMENT = {
     "cpu": dict(train={"seeds": 2, "sl_seeds": 1}, episodes=20),
     "smoke": dict(train={"seeds": 2, "sl_seeds": 1}, episodes=1),
 }
-EVAL_SKIP = ("search.actor_init", "search.weighted", "search.record_best")  # set per approach
 
 
 class Stopped(Exception):
-    """The time limit passed at a stage or chunk boundary; the run is resumable."""
+    """The time limit passed at a stage, seed or chunk boundary; the run is resumable."""
 
 
 # ----------------------------------------------------------------------------- settings
@@ -92,19 +94,43 @@ class Stopped(Exception):
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """Everything the command was asked for, resolved and validated before any compile."""
+    """Everything the command was asked for, resolved and validated before any compile.
+
+    `train` is the experiment: its seeds `train.seed` .. `train.seed + train.seeds - 1` train
+    one run each (`seed_config`), SL in the first `train.phase_seeds("sl")` of them."""
 
     train: TrainConfig
     eval: EvalConfig
-    run_dir: Path
+    run_dir: Path  # experiments/runs/<name>/: seed<s>/, reproduce/, jax_cache/
     out: Path
     eval_objects: str  # the object set Table I and the ablation evaluate on
     deadline: float | None  # time.time() past which nothing new starts
 
+    @property
+    def seeds(self) -> list[int]:
+        return [self.train.seed + i for i in range(self.train.seeds)]
+
+    @property
+    def sl_seeds(self) -> list[int]:
+        return self.seeds[:self.train.phase_seeds("sl")] if self.train.train_sl else []
+
+    def seed_config(self, s: int) -> TrainConfig:
+        """The config of seed s's own run."""
+        return dataclasses.replace(self.train, seed=s, seeds=1, sl_seeds=0, seed_vmap=0,
+                                   train_sl=s in self.sl_seeds,
+                                   run_name=f"{self.train.run_name}/seed{s}")
+
+    def seed_dir(self, s: int) -> Path:
+        return self.run_dir / f"seed{s}"
+
+    def kept_dir(self, s: int) -> Path:
+        return self.out / "seeds" / f"seed{s}"
+
     def settings(self) -> dict[str, Any]:
-        """What a results folder must have been made with to be continued."""
-        return {"train": cli.to_dict(self.train), "eval": cli.to_dict(self.eval),
-                "eval_objects": self.eval_objects}
+        """What a results folder must have been made with to be continued (any seed count:
+        a larger --seeds adds seeds)."""
+        return {"train": {k: v for k, v in cli.to_dict(self.train).items() if k != "seeds"},
+                "eval": cli.to_dict(self.eval), "eval_objects": self.eval_objects}
 
     def left_s(self) -> float | None:
         return None if self.deadline is None else self.deadline - time.time()
@@ -134,16 +160,15 @@ def _check_superset(train_set: blocks.ObjectSet, eval_set: blocks.ObjectSet) -> 
 
 def make_plan(args: argparse.Namespace) -> Plan:
     """The resolved settings; raises ConfigError on bad input (nothing is compiled here)."""
-    given = cli.overrides(args, TrainConfig, skip=("preset",))
-    if args.blocks is not None:
-        given["env.objects"] = args.blocks
+    limit_s = cli.time_limit_s(args)
+    given = cli.objects(args, cli.overrides(args, TrainConfig, skip=("preset",)))
     extra = EXPERIMENT.get(args.preset, {"train": {}, "episodes": EvalConfig().episodes})
     cfg = cli.apply(train.PRESETS[args.preset](), {**extra["train"], **given})
     if not cfg.run_name:
         cfg = dataclasses.replace(cfg, run_name=args.preset)
     cfg.validate()
-    eval_given = cli.overrides(args, EvalConfig, skip=EVAL_SKIP)
-    ecfg = cli.apply(EvalConfig(episodes=extra["episodes"]), eval_given)
+    ecfg = cli.apply(EvalConfig(episodes=extra["episodes"]),
+                     cli.overrides(args, EvalConfig, skip=evaluate.EVAL_SKIP))
     ecfg.validate()
     train_set = blocks.load(cfg.env.objects)
     if args.novel == "none":
@@ -154,13 +179,19 @@ def make_plan(args: argparse.Namespace) -> Plan:
     run_dir = runs.RUNS / cfg.run_name
     out = Path(args.out) if args.out else runs.RESULTS / cfg.run_name
     if (run_dir / "config.json").exists():
-        saved = cli.to_dict(runs.load_config(run_dir))
-        diff = _diff(saved, cli.to_dict(cfg))
-        if diff:
-            raise ConfigError(f"{run_dir} was made with other settings: {'; '.join(diff)}. "
-                              f"Run the command it was made with, or pass --run_name NEW")
-    deadline = None if args.time_limit is None else time.time() + 60.0 * args.time_limit
-    plan = Plan(cfg, ecfg, run_dir, out, str(eval_objects), deadline)
+        raise ConfigError(f"{run_dir} is one run for all seeds (an earlier layout); this "
+                          f"command trains a run per seed: pass --run_name NEW")
+    plan = Plan(cfg, ecfg, run_dir, out, str(eval_objects),
+                None if limit_s is None else time.time() + limit_s)
+    for s in plan.seeds:
+        for folder in (plan.seed_dir(s), plan.kept_dir(s)):
+            if (folder / "config.json").exists():
+                saved = json.loads((folder / "config.json").read_text())
+                diff = _diff(saved, json.loads(json.dumps(cli.to_dict(plan.seed_config(s)))))
+                if diff:
+                    raise ConfigError(f"{folder} was made with other settings: "
+                                      f"{'; '.join(diff[:5])}. Run the command it was made "
+                                      f"with, or pass --run_name NEW (and --out NEW)")
     manifest = out / "reproduce.json"
     if manifest.exists():
         saved = json.loads(manifest.read_text()).get("settings", {})
@@ -188,8 +219,8 @@ class Provenance:
         (out / "reproduce.json").write_text(json.dumps(
             {"command": self.data["command"], "settings": plan.settings()}, indent=2))
 
-    def done(self, stage: str) -> bool:
-        return self.data["stages"].get(stage, {}).get("status") == "done"
+    def status(self, stage: str) -> str | None:
+        return self.data["stages"].get(stage, {}).get("status")
 
     def record(self, stage: str, status: str, wall_s: float, compiles: dict[str, Any],
                **extra: Any) -> None:
@@ -199,93 +230,83 @@ class Provenance:
         entry["calls"].append(call)
         entry.update(status=status, wall_s=round(sum(c["wall_s"] for c in entry["calls"]), 2),
                      **{k: call[k] for k in ("card", "date", "commit")}, **extra)
-        self.write()
-
-    def write(self) -> None:
         self.path.write_text(json.dumps(self.data, indent=2))
+
+
+# ----------------------------------------------------------------------------- seeds
+
+
+def kept_step(folder: Path, phase: str) -> int | None:
+    """The iteration of `phase`'s exported parameters in a (kept) run folder, or None."""
+    return checkpoints.latest_step(folder / runs.EXPORT / phase)
+
+
+def restore_kept(kept: Path, run_dir: Path) -> None:
+    """A run folder rebuilt from a kept seed (on a machine that does not have it)."""
+    if (run_dir / "config.json").exists() or not (kept / "config.json").exists():
+        return
+    runs.copy_run(kept, run_dir)
 
 
 # ----------------------------------------------------------------------------- evaluation
 
 
-class EvalState:
-    """Actions and rewards of one evaluation stage, saved after every approach and grasp chunk
-    (`<run>/reproduce/<stage>.npz`), so a stopped stage continues where it was."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.arrays: dict[str, np.ndarray] = {}
-        if path.exists():
-            with np.load(path, allow_pickle=False) as f:
-                self.arrays = {k: f[k] for k in f.files}
-
-    def save(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(".tmp.npz")
-        np.savez(tmp, **self.arrays)
-        tmp.replace(self.path)  # atomic: a kill never leaves half a file
-
-
 class Evaluation:
-    """One Evaluator and one set of placements for every evaluation stage of the command."""
+    """One Evaluator, one set of placements and one chunk store for every evaluation stage of
+    the command, over the kept seeds."""
 
-    def __init__(self, plan: Plan):
-        self.plan = plan
-        self.env, self.nets, self.params, _ = evaluate.load(str(plan.run_dir), plan.eval_objects)
+    def __init__(self, plan: Plan, log: Callable[[str], None]):
+        self.plan, self.log = plan, log
+        self.kept = tuple(plan.kept_dir(s) for s in plan.seeds)
+        self.env, self.nets, self.params, _ = evaluate.load(self.kept, plan.eval_objects)
         self.ev = evaluator.Evaluator(self.env, self.nets, self.params, plan.eval)
         self.episodes = evaluator.make_episodes(self.env, plan.eval)
-        # one grasp program for every approach and seed: fixed, padded chunks
-        self.chunk = evaluator.grasp_batch(plan.eval.grasp_chunk)
+        self.store = evaluator.ChunkStore(plan.run_dir / "reproduce" / "chunks.npz",
+                                          before_chunk=self._before_chunk)
+        self.computed = 0  # chunks computed by this command (not found in the store)
+
+    def _before_chunk(self, where: str) -> None:
+        self.plan.check_time(f"before {where}")
+        self.computed += 1
 
     def reload(self) -> None:
-        """The run's newest parameters (after a training stage)."""
-        self.params = params.load(self.plan.run_dir)
+        """The kept seeds' newest parameters (after a training stage)."""
+        self.params = params.load_runs(self.kept)
         self.ev.params = self.params
 
-    def run(self, names: tuple[str, ...], state: EvalState,
-            log: Callable[[str], None]) -> dict[str, np.ndarray]:
-        """Rewards [S, E] of each approach; stops (Stopped) past the plan's deadline at an
-        approach or grasp-chunk boundary, with everything done so far saved in `state`."""
-        t0 = time.time()
-        e = len(self.episodes.block_ids)
-        out = {}
+    def run(self, names: tuple[str, ...], tag: str) -> dict[str, np.ndarray]:
+        """Rewards [S, E] of each approach (and `_block_ids`); stops (Stopped) past the
+        plan's deadline at a chunk boundary, everything done so far kept in the store."""
+        t0, out = time.time(), {}
         for i, name in enumerate(names):
-            if f"actions/{name}" not in state.arrays:
-                self.plan.check_time(f"before the actions of {name}")
-                state.arrays[f"actions/{name}"] = np.asarray(self.ev.actions(name,
-                                                                             self.episodes))
-                state.save()
-                log(f"actions of {name} ({i + 1}/{len(names)}) after {time.time() - t0:.1f} s")
-            acts = state.arrays[f"actions/{name}"]  # [S, E, 3]
-            flat = acts.reshape(-1, 3)
-            episode = np.tile(np.arange(e), acts.shape[0])
-            n = len(flat)
-            rewards = state.arrays.get(f"rewards/{name}", np.full(n, -1, np.int8))
-            chunks = -(-n // self.chunk)
-            t_grasp, ran = time.time(), 0
-            for c in range(chunks):
-                lo, hi = c * self.chunk, min((c + 1) * self.chunk, n)
-                if (rewards[lo:hi] >= 0).all():
-                    continue
-                self.plan.check_time(f"before grasp chunk {c + 1}/{chunks} of {name}")
-                pad = self.chunk - (hi - lo)  # the last chunk repeats its last item
-                idx = np.concatenate([episode[lo:hi], np.repeat(episode[hi - 1], pad)])
-                a = np.concatenate([flat[lo:hi], np.repeat(flat[hi - 1:hi], pad, 0)])
-                states = jax.tree_util.tree_map(lambda x, idx=idx: x[idx], self.episodes.states)
-                r, _ = batch_grasp(self.env, states, jax.numpy.asarray(a))
-                rewards[lo:hi] = np.asarray(r)[: hi - lo] > 0.5
-                state.arrays[f"rewards/{name}"] = rewards
-                state.save()
-                ran += 1
-                eta = (time.time() - t_grasp) / ran * (chunks - c - 1)
-                log(f"grasps of {name}: {hi}/{n} after {time.time() - t0:.1f} s"
-                    + (f", ETA {eta:.0f} s" if c + 1 < chunks else ""))
-            out[name] = rewards.reshape(acts.shape[:2]).astype(np.float32)
+            before = self.computed
+            acts = self.ev.actions(name, self.episodes, self.store)
+            out[name] = self.ev.outcomes(acts, self.episodes, self.store, name)
+            done = time.time() - t0
+            eta = done / (i + 1) * (len(names) - i - 1)
+            self.log(f"{tag}: {name} ({i + 1}/{len(names)}, {self.computed - before} chunks "
+                     f"computed, the rest held) after {done:.1f} s"
+                     + (f", ETA {eta:.0f} s" if i + 1 < len(names) else ""))
         out["_block_ids"] = self.episodes.block_ids
         return out
 
+    def meta(self, wall_s: float) -> dict[str, Any]:
+        return report.meta_for(self.kept, self.plan.eval, self.params, wall_s)
+
 
 # ----------------------------------------------------------------------------- stages
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """One stage: its function (Reproduction -> extra provenance), the results-folder files
+    it leaves (a stage is done when its provenance says so and they exist), and whether it
+    belongs to SL (skipped without train_sl)."""
+
+    name: str
+    run: Callable[[Reproduction], dict[str, Any]]
+    outputs: tuple[str, ...]
+    sl: bool = False
 
 
 class Reproduction:
@@ -303,181 +324,188 @@ class Reproduction:
 
     def evaluation(self) -> Evaluation:
         if self._evaluation is None:
-            self._evaluation = Evaluation(self.plan)
+            self._evaluation = Evaluation(self.plan, self.log)
         return self._evaluation
 
-    def done(self, stage: str) -> bool:
+    def done(self, stage: Stage) -> bool:
         """Finished before, with its results still in the results folder."""
-        files = {"ddpg": ["metrics.jsonl"], "table1": ["table1.json", "table1_outcomes.npz"],
-                 "ablation": ["ablation.json", "ablation_outcomes.npz"],
-                 "figures": ["figures.json"], "table1_sl": ["table1.json"]}.get(stage, [])
-        return (self.prov.data["stages"].get(stage, {}).get("status") in ("done", "skipped")
-                and all((self.plan.out / f).exists() for f in files))
+        return (self.prov.status(stage.name) in ("done", "skipped")
+                and all((self.plan.out / f).exists() for f in stage.outputs))
 
     def run(self) -> int:
         rerun = False  # a stage that runs makes every later one run again (its inputs may
-        for stage in STAGES:  # have changed; evaluations then reuse their saved episodes)
+        for stage in STAGES:  # have changed; evaluations then find their chunks stored)
             if not rerun and self.done(stage):
-                self.log(f"{stage}: done before")
+                self.log(f"{stage.name}: done before")
                 continue
             rerun = True
-            if stage in ("sl", "table1_sl") and not self.plan.train.train_sl:
-                self.prov.record(stage, "skipped", 0.0, {}, why="train_sl false")
+            if stage.sl and not self.plan.train.train_sl:
+                self.prov.record(stage.name, "skipped", 0.0, {}, why="train_sl false")
                 continue
             t0 = time.time()
             counter = runs.CompileCounter()
             try:
                 with counter:
-                    self.plan.check_time(f"before stage {stage}")
-                    self.log(f"{stage}: starting")
-                    extra = getattr(self, f"stage_{stage}")() or {}
+                    self.plan.check_time(f"before stage {stage.name}")
+                    self.log(f"{stage.name}: starting")
+                    extra = stage.run(self) or {}
             except Stopped as e:
-                self.prov.record(stage, "stopped", time.time() - t0, counter.summary(),
+                self.prov.record(stage.name, "stopped", time.time() - t0, counter.summary(),
                                  stopped=str(e))
                 self.log(f"time limit reached ({e}); the same command continues from here")
                 return STOPPED
-            self.prov.record(stage, "done", time.time() - t0, counter.summary(), **extra)
-            self.log(f"{stage}: done in {time.time() - t0:.1f} s "
+            self.prov.record(stage.name, "done", time.time() - t0, counter.summary(), **extra)
+            self.log(f"{stage.name}: done in {time.time() - t0:.1f} s "
                      f"({counter.count} compiles, {counter.seconds:.1f} s)")
         self.log(f"finished: {self.plan.out}")
         return 0
 
-    def _copy_run_files(self) -> None:
-        for f in ("config.json", "metrics.jsonl", "segments.jsonl", "summary.json"):
-            if (self.plan.run_dir / f).exists():
-                shutil.copy(self.plan.run_dir / f, self.plan.out / f)
-
-    def _train(self, phase: str) -> dict[str, Any]:
-        summary = train.train(self.plan.train, self.plan.run_dir, time_limit_s=self.plan.left_s(),
-                              only=(phase,))
-        self._copy_run_files()
-        if summary.get("stopped"):
-            raise Stopped(f"{phase} training reached the time limit at a chunk boundary")
-        s = summary["phases"][phase]
+    # ------------------------------------------------------------------ training
+    def _train(self, phase: str, seeds: list[int]) -> dict[str, Any]:
+        """Train `phase` of each seed not kept yet, one run after another; keep each seed
+        the moment its phase ends."""
+        total = params.iterations(self.plan.train, phase)
+        out: dict[str, Any] = {}
+        for i, s in enumerate(seeds):
+            kept, run_dir = self.plan.kept_dir(s), self.plan.seed_dir(s)
+            if kept_step(kept, phase) == total:
+                out[f"seed{s}"] = "kept before"
+                continue
+            self.plan.check_time(f"before {phase} of seed {s}")
+            self.log(f"{phase}: seed {s} ({i + 1}/{len(seeds)})")
+            restore_kept(kept, run_dir)
+            summary = train.train(self.plan.seed_config(s), run_dir,
+                                  time_limit_s=self.plan.left_s(), only=(phase,))
+            if summary.get("stopped"):
+                raise Stopped(f"{phase} of seed {s} reached the time limit at a chunk boundary")
+            params.export(run_dir)
+            where = (json.loads((run_dir / "trained_on.json").read_text())
+                     if (run_dir / "trained_on.json").exists() else {})
+            where[phase] = runs.provenance()
+            (run_dir / "trained_on.json").write_text(json.dumps(where, indent=2))
+            runs.copy_run(run_dir, kept)
+            s_sum = summary["phases"][phase]
+            out[f"seed{s}"] = {"iteration": s_sum["iteration"],
+                               "total_wall_s": s_sum["total_wall_s"]}
+        self._write_run_files()
         if self._evaluation is not None:  # new parameters, the same compiled programs
             self._evaluation.reload()
-        return {"iteration": s["iteration"], "total_wall_s": s["total_wall_s"]}
+        return out
+
+    def _write_run_files(self) -> None:
+        """config.json (the experiment's) and metrics.jsonl (every kept seed's lines) at the
+        top of the results folder, for readers of one run's files (lab.compare, lab.reach)."""
+        out = self.plan.out
+        (out / "config.json").write_text(json.dumps(cli.to_dict(self.plan.train), indent=2))
+        lines = [line for s in self.plan.seeds
+                 if (self.plan.kept_dir(s) / "metrics.jsonl").exists()
+                 for line in (self.plan.kept_dir(s) / "metrics.jsonl").read_text().splitlines()
+                 if line]
+        (out / "metrics.jsonl").write_text("".join(x + "\n" for x in lines))
 
     def stage_ddpg(self) -> dict[str, Any]:
-        return self._train("ddpg")
+        return self._train("ddpg", self.plan.seeds)
 
     def stage_sl(self) -> dict[str, Any]:
-        return self._train("sl")
+        return self._train("sl", self.plan.sl_seeds)
 
-    def stage_export(self) -> dict[str, Any]:
-        return {"export": str(params.export(self.plan.run_dir))}
-
-    def _evaluate(self, tag: str, names: tuple[str, ...], reuse: dict[str, np.ndarray]
-                  ) -> tuple[dict[str, np.ndarray], dict[str, Any], Evaluation, float]:
-        t0 = time.time()
-        ev = self.evaluation()
-        state = EvalState(self.plan.run_dir / "reproduce" / f"{tag}.npz")
-        todo = tuple(n for n in names if n not in reuse)
-        rewards = {**ev.run(todo, state, lambda m: self.log(f"{tag}: {m}")),
-                   **{k: v for k, v in reuse.items() if k in names}}
-        rewards = {n: rewards[n] for n in names} | {"_block_ids": ev.episodes.block_ids}
-        summary = stats.summarise(rewards, objects=ev.env.objects)
-        return rewards, summary, ev, time.time() - t0
-
+    # ------------------------------------------------------------------ evaluation
     def _table1(self, names: tuple[str, ...]) -> dict[str, Any]:
-        rewards, summary, ev, wall = self._evaluate("table1", names, {})
-        meta = report.meta_for(self.plan.run_dir, self.plan.eval, int(rewards["DDPG"].shape[0]),
-                                 wall, ev.params.get("trained"))
+        t0, ev = time.time(), self.evaluation()
+        rewards = ev.run(names, "table1")
+        summary = stats.summarise(rewards, objects=ev.env.objects)
+        meta = ev.meta(time.time() - t0)
         md = report.table1_markdown(summary, meta)
         report.write_results(self.plan.out, "table1", summary, meta, md, rewards)
         print(md, flush=True)
-        return {"approaches": list(names), "episodes": int(len(ev.episodes.block_ids))}
+        return {"approaches": list(names), "episodes": int(len(ev.episodes.block_ids)),
+                "seeds": meta["seed_ids"]}
 
     def stage_table1(self) -> dict[str, Any]:
         return self._table1(tuple(a for a in evaluate.APPROACHES if a != "SL"))
 
     def stage_table1_sl(self) -> dict[str, Any]:
-        figures.training_curves(self.plan.run_dir, self.plan.out / "training_curves.png")
+        figures.training_curves(self.evaluation().kept, self.plan.out / "training_curves.png")
         return self._table1(evaluate.APPROACHES)
 
     def stage_ablation(self) -> dict[str, Any]:
-        table1 = report.load_outcomes(self.plan.out / "table1_outcomes.npz")
-        reuse = {k: table1[k].astype(np.float32) for k in ablate.VARIANTS if k in table1}
-        rewards, summary, ev, wall = self._evaluate("ablation", ablate.VARIANTS, reuse)
-        meta = report.meta_for(self.plan.run_dir, self.plan.eval,
-                                 int(rewards[ablate.VARIANTS[0]].shape[0]), wall,
-                                 ev.params.get("trained"))
-        md = report.ablation_markdown(summary, meta)
-        report.write_results(self.plan.out, "ablation", summary, meta, md, rewards)
-        rates = stats.per_block_rates(rewards, ev.env.objects)
-        r = self.plan.eval.search.iterations
-        for split, name, title in ablate.FIGURES:
-            if split in summary["splits"]:
-                figures.ablation_bars(rates, split, self.plan.out / name, f"{title} (R = {r})",
-                            ev.env.objects)
+        t0, ev = time.time(), self.evaluation()
+        before = ev.computed
+        rewards = ev.run(ablate.VARIANTS, "ablation")
+        md, written = ablate.write(self.plan.out, rewards, ev.env.objects, self.plan.eval,
+                                   ev.meta(time.time() - t0))
         print(md, flush=True)
-        return {"reused_from_table1": sorted(reuse)}
+        return {"figures": written, "chunks_computed": ev.computed - before}
 
     def stage_figures(self) -> dict[str, Any]:
         ev = self.evaluation()
         out = self.plan.out
         critic0 = jax.tree_util.tree_map(lambda x: x[0], ev.params["critic"])
+        test = ev.env.objects.split_ids("test")
         info = {"fig1": figures.fig1(ev.env, ev.nets, critic0, out / "fig1_q_map.png",
-                                     ev.env.objects.split_ids("test")[0]),
+                                     test[0] if test else ev.env.block_ids[0]),
                 "fig2": figures.fig2(out / "fig2_ce_vs_wce.png"),
-                "curves": figures.training_curves(self.plan.run_dir,
-                                                  out / "training_curves.png")}
+                "curves": figures.training_curves(ev.kept, out / "training_curves.png")}
         (out / "figures.json").write_text(json.dumps(info, indent=2))
         return {}
+
+
+STAGES = (
+    Stage("ddpg", Reproduction.stage_ddpg, ("metrics.jsonl",)),
+    Stage("table1", Reproduction.stage_table1, ("table1.json", "table1_outcomes.npz")),
+    Stage("ablation", Reproduction.stage_ablation, ("ablation.json", "ablation_outcomes.npz")),
+    Stage("figures", Reproduction.stage_figures, ("figures.json",)),
+    Stage("sl", Reproduction.stage_sl, ("metrics.jsonl",), sl=True),
+    Stage("table1_sl", Reproduction.stage_table1_sl, ("table1.json",), sl=True),
+)
+STAGE_NAMES = tuple(s.name for s in STAGES)
 
 
 # ----------------------------------------------------------------------------- command line
 
 
-def parser() -> argparse.ArgumentParser:
-    p = cli.ArgumentParser(
+def command() -> cli.Command:
+    cmd = cli.Command(
         prog="python -m wce_mjx.reproduce",
         description="The paper's whole experiment as ordered, resumable stages ("
-                    + ", ".join(STAGES) + ") into one results folder. Run the same command "
-                    "again to continue a run stopped by --time-limit or Ctrl-C.",
+                    + ", ".join(STAGE_NAMES) + ") into one results folder, one run per seed. "
+                    "Run the same command again to continue a run stopped by --time-limit or "
+                    "Ctrl-C; a larger --seeds adds seeds.",
         epilog="Defaults per preset (on top of the preset's training config): "
                + "; ".join(f"{k}: {', '.join(f'--{a} {b}' for a, b in v['train'].items())}, "
                            f"--episodes {v['episodes']}" for k, v in EXPERIMENT.items()))
-    p.add_argument("--preset", choices=sorted(train.PRESETS), default="paper",
-                   help="training preset: 'paper' (default: the paper's settings, a GPU), "
-                        "'smoke' (the whole pipeline on a CPU in a few minutes)")
-    p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
-                   help="stop cleanly after MIN minutes at a stage or chunk boundary (training "
-                        "may run on for one chunk past it); the same command continues")
-    p.add_argument("--novel", default=str(NOVEL_SET), metavar="PATH|none",
-                   help="object set of the final evaluation; it must include the training "
-                        "set (default: assets/novel.json, the paper's 18 blocks and 8 novel "
-                        "objects: a novel column); 'none': the training set alone")
-    p.add_argument("--blocks", default=None, metavar="PATH",
-                   help="object set to train on (the same as --env.objects; default the "
-                        "paper's 18 blocks)")
-    p.add_argument("--out", default=None,
-                   help="results folder (default experiments/results/<run_name>; the run "
-                        "folder is experiments/runs/<run_name>, run_name defaulting to the "
-                        "preset's name)")
-    cli.add_config_args(p, TrainConfig, skip=("preset",))
-    cli.add_config_args(p, EvalConfig, skip=EVAL_SKIP)
-    return p
+    cmd.add("--preset", choices=sorted(train.PRESETS), default="paper",
+            help="training preset: 'paper' (default: the paper's settings, a GPU), 'cpu' "
+                 "(the CPU learning check's scale), 'smoke' (the whole pipeline on a CPU in a "
+                 "few minutes)")
+    cmd.add_time_limit("stop cleanly after MIN minutes at a stage, seed or chunk boundary "
+                       "(training may run on for one chunk past it); the same command "
+                       "continues")
+    cmd.add("--novel", default=str(NOVEL_SET), metavar="PATH|none",
+            help="object set of the final evaluation; it must include the training set "
+                 "(default: assets/novel.json, the paper's 18 blocks and 8 novel objects: a "
+                 "novel column); 'none': the training set alone")
+    cmd.add_blocks("object set to train on (the same as --env.objects; default the paper's "
+                   "18 blocks)")
+    cmd.add_out("results folder (default experiments/results/<run_name>; the run folders "
+                "are experiments/runs/<run_name>/seed<s>, run_name defaulting to the "
+                "preset's name)")
+    cmd.add_configs(TrainConfig, skip=("preset",))
+    cmd.add_configs(EvalConfig, skip=evaluate.EVAL_SKIP)
+    return cmd
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    p = parser()
-    args = p.parse_args(argv)
-    if args.time_limit is not None and args.time_limit <= 0:
-        p.error(f"--time-limit must be > 0 minutes, got {args.time_limit}")
-    try:
+
+    def body(args: argparse.Namespace) -> int:
         plan = make_plan(args)
-    except (ConfigError, ValueError) as e:
-        p.error(str(e))
-    plan.run_dir.mkdir(parents=True, exist_ok=True)
-    runs.use_compilation_cache(plan.run_dir / "jax_cache")
-    print(f"run folder: {plan.run_dir}\nresults: {plan.out}", flush=True)
-    try:
+        plan.run_dir.mkdir(parents=True, exist_ok=True)
+        runs.use_compilation_cache(plan.run_dir / "jax_cache")
+        print(f"run folders: {plan.run_dir}/seed<s>\nresults: {plan.out}", flush=True)
         return Reproduction(plan, argv).run()
-    except (checkpoints.CheckpointError, train.NaNLoss, ConfigError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+
+    return command().run(body, argv, failures=(train.NaNLoss,))
 
 
 if __name__ == "__main__":
