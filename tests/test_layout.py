@@ -139,3 +139,27 @@ def test_evaluation_imports_no_trainer(module):
     seen = reachable(graph(), module)
     bad = [f"{t} (imported by {seen[t]})" for t in TRAINERS if t in seen]
     assert not bad, f"{module} reaches the trainers: {bad}"
+
+
+def _functions(tree: ast.AST, names: tuple[str, ...]) -> list[ast.FunctionDef]:
+    return [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name in names]
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")),
+                         ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_every_main_is_a_cli_command_without_a_broad_except(path):
+    """A command's `main` builds a `cli.Command` (shared flags, one rule for errors), and no
+    main swallows every exception: a broad `except` there must print the traceback."""
+    tree = ast.parse(path.read_text())
+    for fn in _functions(tree, ("main",)):
+        last = fn.body[-1]  # return <a cli.Command>.run(body, argv, ...)
+        assert (isinstance(last, ast.Return) and isinstance(last.value, ast.Call)
+                and isinstance(last.value.func, ast.Attribute)
+                and last.value.func.attr == "run"), f"{path.name}: main does not end in Command.run"
+    for fn in _functions(tree, ("main", "_main", "body")):
+        for h in [n for n in ast.walk(fn) if isinstance(n, ast.ExceptHandler)]:
+            broad = h.type is None or (isinstance(h.type, ast.Name)
+                                       and h.type.id in ("Exception", "BaseException"))
+            if broad:
+                assert "traceback.print_exc" in ast.unparse(h), (
+                    f"{path.name}:{h.lineno}: a broad except in a main hides bugs")

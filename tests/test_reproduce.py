@@ -147,6 +147,8 @@ def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(fo
     (["--episodes", "0"], "episodes"),
     (["--search.elites", "99"], "search.elites"),
     (["--chunk", "333"], "chunk"),
+    (["--blocks", "assets/blocks.json", "--env.objects", "assets/novel.json"],
+     "different object sets"),  # one rule for --blocks and --env.objects, in every command
 ])
 def test_bad_input_rejected_before_compile(capsys, folders, argv, needle):
     with pytest.raises(SystemExit) as e:

@@ -24,6 +24,8 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from wce_mjx.blocks import ObjectSetError
+from wce_mjx.checkpoints import CheckpointError
 from wce_mjx.config import ConfigError
 
 
@@ -194,8 +196,6 @@ class Command:
         """Parse `argv` and return body(args): ConfigError or ObjectSetError (a bad object
         set file) -> one line, exit 2 (SystemExit);
         CheckpointError or one of `failures` -> one line on stderr, return 1."""
-        from wce_mjx.blocks import ObjectSetError
-        from wce_mjx.checkpoints import CheckpointError  # orbax: imported only when run
         args = self.parse(argv)
         try:
             return body(args)

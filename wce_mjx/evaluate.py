@@ -95,6 +95,8 @@ def parse_run(args: argparse.Namespace) -> tuple[EvalConfig, tuple[Any, Any, dic
     cfg = cli.apply(EvalConfig(), cli.overrides(args, EvalConfig, skip=EVAL_SKIP))
     cfg.validate()
     sharding.resolve_devices(args.devices)
+    if args.blocks is not None:
+        blocks.load(args.blocks)  # a bad set file is reported before a missing run
     return cfg, load(args.run, args.blocks)
 
 
