@@ -66,7 +66,7 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     assert set(trained_on) == {"ddpg", "sl"} and "card" in trained_on["ddpg"]
     assert st["table1"]["approaches"] == ["DDPG", "CE", "DDPG-CE", "DDPG-WCE"]  # before SL
     assert st["table1_sl"]["approaches"] == list(reproduce.evaluate.APPROACHES)
-    assert st["table1_sl"]["seeds"] == [0]
+    assert st["table1_sl"]["evaluated_seeds"] == [0] and st["table1_sl"]["sl_seeds"] == [0]
     seg = [json.loads(x) for x in (out / "seeds" / "seed0" / "segments.jsonl").read_text()
            .splitlines()]
     assert [(r["start_iteration"], r["iteration"]) for r in seg if r["phase"] == "ddpg"] == [
@@ -135,7 +135,10 @@ def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(fo
         assert both[a].shape == (2, 18), a
         np.testing.assert_array_equal(both[a][0], alone[a][0])
     assert both["SL"].shape == (1, 18)  # --sl_seeds 1: SL is seed 0's alone
-    assert _stages(out)["table1_sl"]["seeds"] == [0, 1]
+    st = _stages(out)
+    assert st["table1_sl"]["evaluated_seeds"] == [0, 1] and st["table1_sl"]["sl_seeds"] == [0]
+    assert st["ddpg"]["seed0"] == "kept before" and st["ddpg"]["seed1"]["iteration"] == 64
+    assert st["sl"]["seed0"] == "kept before"
     seeds = {json.loads(x)["seed"] for x in (out / "metrics.jsonl").read_text().splitlines()}
     assert seeds == {0, 1}
 

@@ -328,9 +328,12 @@ class Reproduction:
         return self._evaluation
 
     def done(self, stage: Stage) -> bool:
-        """Finished before, with its results still in the results folder."""
-        return (self.prov.status(stage.name) in ("done", "skipped")
-                and all((self.plan.out / f).exists() for f in stage.outputs))
+        """Finished before, over the seeds the plan has now, with its results still in the
+        results folder."""
+        entry = self.prov.data["stages"].get(stage.name, {})
+        return (entry.get("status") == "skipped"
+                or (entry.get("status") == "done" and entry.get("seeds") == self.plan.seeds
+                    and all((self.plan.out / f).exists() for f in stage.outputs)))
 
     def run(self) -> int:
         rerun = False  # a stage that runs makes every later one run again (its inputs may
@@ -354,7 +357,8 @@ class Reproduction:
                                  stopped=str(e))
                 self.log(f"time limit reached ({e}); the same command continues from here")
                 return STOPPED
-            self.prov.record(stage.name, "done", time.time() - t0, counter.summary(), **extra)
+            self.prov.record(stage.name, "done", time.time() - t0, counter.summary(),
+                             **{**extra, "seeds": self.plan.seeds})
             self.log(f"{stage.name}: done in {time.time() - t0:.1f} s "
                      f"({counter.count} compiles, {counter.seconds:.1f} s)")
         self.log(f"finished: {self.plan.out}")
@@ -419,7 +423,7 @@ class Reproduction:
         report.write_results(self.plan.out, "table1", summary, meta, md, rewards)
         print(md, flush=True)
         return {"approaches": list(names), "episodes": int(len(ev.episodes.block_ids)),
-                "seeds": meta["seed_ids"]}
+                "evaluated_seeds": meta["seed_ids"], "sl_seeds": meta["sl_seed_ids"]}
 
     def stage_table1(self) -> dict[str, Any]:
         return self._table1(tuple(a for a in evaluate.APPROACHES if a != "SL"))
