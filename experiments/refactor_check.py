@@ -1,0 +1,191 @@
+"""Does a refactor of the world keep its behaviour? Record, then compare.
+
+`record` writes, for the world's object sets, (1) a digest of every field of every object's
+compiled MjModel (`GraspEnv.mj_model_for_block`, in id order; float fields also as float32,
+what MJX and MuJoCo Warp simulate) and (2) the outcomes of a fixed sample of random grasps per
+object class through `batch_grasp` under impl="jax": every `info` field bit for bit.
+`compare` reads two records and says which fields and grasps differ.
+
+Object sets: the catalog (assets/blocks.json), the catalog with other options and a stronger
+grip (CUSTOM: dt, solver iterations, MJX's max_contact_points, grip force), the novel set
+(assets/novel.json: 6 polycubes and 2 meshes beside the catalog) and a set of meshes only
+(tests/data/meshes/set.json: the two convex meshes and a non-convex L that CoACD splits in 2).
+Classes (CLASSES): the catalog's polycubes, the novel polycubes, the novel set's meshes and the
+mesh set's meshes; per class GRASPS random grasps (an object of the class uniform, its COM
+uniform in 80% of the workspace and its yaw uniform, the grasp point uniform in the disc of
+60% of the object's reach around its COM, the grasp yaw uniform), all in one call.
+
+    python experiments/refactor_check.py record --out DIR [--grasps 1000]
+    python experiments/refactor_check.py compare DIR_BEFORE DIR_AFTER
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from wce_mjx import env as E
+from wce_mjx.config import EnvConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = "tests/data/meshes/set.json"
+CUSTOM = EnvConfig(max_contact_points=12, dt=0.002, solver_iterations=6, ls_iterations=8,
+                   grip_force=20.0)
+SETS: dict[str, EnvConfig] = {
+    "catalog": EnvConfig(), "custom": CUSTOM, "novel": EnvConfig(objects="assets/novel.json"),
+    "meshes": EnvConfig(objects=MESHES)}
+CLASSES: dict[str, tuple[str, tuple[int, ...]]] = {  # class -> (set, object ids)
+    "catalog-polycubes": ("catalog", tuple(range(1, 19))),
+    "novel-polycubes": ("novel", (19, 20, 21, 22, 23, 24)),
+    "novel-meshes": ("novel", (25, 26)),
+    "mesh-set": ("meshes", (1, 2, 3))}
+GRASPS = 1000
+REACH = 0.6
+
+
+def _leaves(m: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """Every array and size of the model, and of its option and statistic structs."""
+    out = {}
+    for prefix, obj in (("", m), ("opt.", m.opt), ("stat.", m.stat)):
+        for name in dir(obj):
+            if name.startswith("_"):
+                continue
+            v = getattr(obj, name)
+            if isinstance(v, np.ndarray) or (isinstance(v, int | float)
+                                             and not isinstance(v, bool)):
+                out[prefix + name] = np.ascontiguousarray(v)
+    return out
+
+
+def model_digests(cfg: EnvConfig) -> dict[str, dict[str, str]]:
+    """field -> {"f64": sha256 (16 hex digits) of the field over the set's objects (id
+    order), "f32": the same of its float32 cast (float fields only)}."""
+    env = E.GraspEnv(cfg)
+    per = [_leaves(env.mj_model_for_block(b)) for b in env.objects.ids]
+    out = {}
+    for name in sorted(per[0]):
+        h64, h32 = hashlib.sha256(), hashlib.sha256()
+        floating = np.issubdtype(per[0][name].dtype, np.floating)
+        for leaves in per:
+            v = leaves[name]
+            h64.update(repr((v.dtype.str, v.shape)).encode() + v.tobytes())
+            if floating:
+                h32.update(v.astype(np.float32).tobytes())
+        out[name] = {"f64": h64.hexdigest()[:16]} | (
+            {"f32": h32.hexdigest()[:16]} if floating else {})
+    return out
+
+
+def sample(env: E.GraspEnv, ids: tuple[int, ...], n: int, seed: int):
+    """n random grasps of objects `ids` (module docstring): states and actions."""
+    rng = np.random.default_rng(seed)
+    h = 0.8 * env.config.workspace_half
+    bid = rng.choice(np.asarray(ids, np.int32), n)
+    pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
+                     rng.uniform(-math.pi, math.pi, n)], 1).astype(np.float32)
+    reach = REACH * np.array([float(np.hypot(*env.objects.block(int(b)).footprint.T).max())
+                              for b in bid])
+    r, phi = reach * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(-math.pi, math.pi, n)
+    grasp = np.stack([r * np.cos(phi), r * np.sin(phi),
+                      rng.uniform(-math.pi / 2, math.pi / 2, n)], 1).astype(np.float32)
+    states = E.State(block_id=jnp.asarray(bid, jnp.int32), pose=jnp.asarray(pose))
+    actions = E.pose_to_action(E.grasp_to_world(jnp.asarray(grasp), jnp.asarray(pose)),
+                               env.config)
+    return states, actions
+
+
+def record(out: Path, grasps: int) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip()
+    meta = {"commit": commit, "machine": platform.processor() or platform.machine(),
+            "jax": jax.__version__, "mujoco": mujoco.__version__, "grasps": grasps}
+    t = time.perf_counter()
+    models = {name: model_digests(cfg) for name, cfg in SETS.items()}
+    meta["models_s"] = round(time.perf_counter() - t, 1)
+    (out / "models.json").write_text(json.dumps(models, indent=1, sort_keys=True) + "\n")
+    arrays: dict[str, np.ndarray] = {}
+    summary = {}
+    for k, (cls, (set_name, ids)) in enumerate(CLASSES.items()):
+        env = E.GraspEnv(SETS[set_name])
+        states, actions = sample(env, ids, grasps, seed=k)
+        t = time.perf_counter()
+        reward, info = jax.block_until_ready(E.batch_grasp(env, states, actions))
+        wall = time.perf_counter() - t
+        arrays[f"{cls}/block_id"] = np.asarray(states.block_id)
+        arrays[f"{cls}/pose"] = np.asarray(states.pose)
+        arrays[f"{cls}/action"] = np.asarray(actions)
+        arrays[f"{cls}/reward"] = np.asarray(reward)
+        for key, v in info.items():
+            arrays[f"{cls}/info.{key}"] = np.asarray(v)
+        summary[cls] = {"set": set_name, "objects": list(ids), "grasps": grasps,
+                        "success": float(np.mean(reward)), "nan": int(np.sum(info["nan"])),
+                        "wall_s": round(wall, 1)}
+        print(f"{cls}: {summary[cls]}", flush=True)
+    np.savez_compressed(out / "grasps.npz", **arrays)
+    (out / "grasps.json").write_text(json.dumps({"meta": meta, "classes": summary}, indent=1)
+                                     + "\n")
+
+
+def compare(a: Path, b: Path) -> int:
+    """Print the differences of two records; 0 if the models (float32) and every grasp output
+    are identical."""
+    ma, mb = (json.loads((p / "models.json").read_text()) for p in (a, b))
+    bad = 0
+    for s in sorted(set(ma) | set(mb)):
+        fa, fb = ma.get(s, {}), mb.get(s, {})
+        only = sorted(set(fa) ^ set(fb))
+        d64 = sorted(f for f in set(fa) & set(fb) if fa[f]["f64"] != fb[f]["f64"])
+        d32 = sorted(f for f in set(fa) & set(fb) if fa[f].get("f32") != fb[f].get("f32"))
+        print(f"models {s}: {len(set(fa) & set(fb))} fields in both; "
+              f"only in one: {only or 'none'}; f64 differs: {d64 or 'none'}; "
+              f"f32 differs: {d32 or 'none'}")
+        bad += len(d32) + len([f for f in d64 if "f32" not in fa[f]])
+    ga, gb = (np.load(p / "grasps.npz") for p in (a, b))
+    classes = sorted({k.split("/")[0] for k in ga.files})
+    for cls in classes:
+        keys = sorted(k for k in ga.files if k.startswith(cls + "/"))
+        diff = [k.split("/")[1] for k in keys
+                if k not in gb.files or not np.array_equal(ga[k], gb[k], equal_nan=True)]
+        n = len(ga[f"{cls}/reward"])
+        same_r = int(np.sum(ga[f"{cls}/reward"] == gb[f"{cls}/reward"])) if (
+            f"{cls}/reward" in gb.files) else 0
+        print(f"grasps {cls}: {n} grasps, identical rewards {same_r}/{n}; "
+              f"fields not bit-identical: {diff or 'none'}")
+        bad += len(diff)
+    print("IDENTICAL" if bad == 0 else f"DIFFERENT ({bad} fields)")
+    return 0 if bad == 0 else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("record")
+    r.add_argument("--out", required=True)
+    r.add_argument("--grasps", type=int, default=GRASPS)
+    c = sub.add_parser("compare")
+    c.add_argument("before")
+    c.add_argument("after")
+    a = p.parse_args(argv)
+    if a.cmd == "record":
+        record(Path(a.out), a.grasps)
+        return 0
+    return compare(Path(a.before), Path(a.after))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
