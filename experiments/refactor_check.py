@@ -1,7 +1,7 @@
 """Does a refactor of the world keep its behaviour? Record, then compare.
 
 `record` writes, for the world's object sets, (1) a digest of every field of every object's
-compiled MjModel (`GraspEnv.mj_model_for_block`, in id order; float fields also as float32,
+compiled MjModel (`GraspEnv.scene.models`, in id order; float fields also as float32,
 what MJX and MuJoCo Warp simulate) and (2) the outcomes of a fixed sample of random grasps per
 object class through `batch_grasp` under impl="jax": every `info` field bit for bit.
 `compare` reads two records and says which fields and grasps differ.
@@ -13,7 +13,7 @@ grip (CUSTOM: dt, solver iterations, MJX's max_contact_points, grip force), the 
 Classes (CLASSES): the catalog's polycubes, the novel polycubes, the novel set's meshes and the
 mesh set's meshes; per class GRASPS random grasps (an object of the class uniform, its COM
 uniform in 80% of the workspace and its yaw uniform, the grasp point uniform in the disc of
-60% of the object's reach around its COM, the grasp yaw uniform), all in one call.
+60% of the object's reach around its COM, the grasp yaw uniform), BATCH worlds a call.
 
     python experiments/refactor_check.py record --out DIR [--grasps 1000]
     python experiments/refactor_check.py compare DIR_BEFORE DIR_AFTER
@@ -30,7 +30,6 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +52,7 @@ CLASSES: dict[str, tuple[str, tuple[int, ...]]] = {  # class -> (set, object ids
     "novel-meshes": ("novel", (25, 26)),
     "mesh-set": ("meshes", (1, 2, 3))}
 GRASPS = 1000
+BATCH = 250  # worlds per batch_grasp call (one compiled program per set)
 REACH = 0.6
 
 
@@ -74,7 +74,11 @@ def model_digests(cfg: EnvConfig) -> dict[str, dict[str, str]]:
     """field -> {"f64": sha256 (16 hex digits) of the field over the set's objects (id
     order), "f32": the same of its float32 cast (float fields only)}."""
     env = E.GraspEnv(cfg)
-    per = [_leaves(env.mj_model_for_block(b)) for b in env.objects.ids]
+    if hasattr(env, "scene"):
+        models = env.scene.models
+    else:  # the world before issue 35's refactor (231fb97)
+        models = [env.mj_model_for_block(b) for b in env.objects.ids]
+    per = [_leaves(m) for m in models]
     out = {}
     for name in sorted(per[0]):
         h64, h32 = hashlib.sha256(), hashlib.sha256()
@@ -123,7 +127,12 @@ def record(out: Path, grasps: int) -> None:
         env = E.GraspEnv(SETS[set_name])
         states, actions = sample(env, ids, grasps, seed=k)
         t = time.perf_counter()
-        reward, info = jax.block_until_ready(E.batch_grasp(env, states, actions))
+        outs = []
+        for lo in range(0, grasps, BATCH):
+            chunk = jax.tree_util.tree_map(lambda x, lo=lo: x[lo:lo + BATCH], (states, actions))
+            outs.append(jax.device_get(E.batch_grasp(env, *chunk)))
+            print(f"  {cls}: {min(lo + BATCH, grasps)}/{grasps}", flush=True)
+        reward, info = jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
         wall = time.perf_counter() - t
         arrays[f"{cls}/block_id"] = np.asarray(states.block_id)
         arrays[f"{cls}/pose"] = np.asarray(states.pose)

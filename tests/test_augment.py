@@ -9,9 +9,10 @@ import pytest
 
 from wce_mjx import augment, ddpg, render, replay
 from wce_mjx.config import CameraConfig, DDPGConfig, EnvConfig, NetworkConfig
-from wce_mjx.env import GraspEnv, GraspTask
+from wce_mjx.env import GraspEnv
 from wce_mjx.networks import make_networks
 from wce_mjx.replay import Transition
+from wce_mjx.task import GraspTask
 
 from .conftest import tiny_cfg
 from .pendulum import PendulumTask

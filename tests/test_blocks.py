@@ -16,7 +16,7 @@ import pytest
 from wce_mjx import blocks
 
 OPENING = 0.085  # m, the gripper's opening
-FINGER_W_HALF, FINGER_T_HALF = 0.012, 0.005  # as env.py (kept independent here)
+FINGER_W_HALF, FINGER_T_HALF = 0.012, 0.005  # as scene.xml (kept independent here)
 
 
 def test_catalog_counts_and_split():

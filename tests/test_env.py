@@ -7,7 +7,6 @@ once more for one world. ~65 s on 2 CPU cores (measured).
 
 from __future__ import annotations
 
-import hashlib
 import math
 
 import jax
@@ -15,9 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import blocks
+from wce_mjx import blocks, scene
 from wce_mjx import env as E
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig
+from wce_mjx.lab import native
 
 BATCH = 64
 I3 = 3
@@ -181,8 +181,8 @@ def test_mjx_matches_native_mujoco(env, batch):
         if tag.startswith("nan") or tag.startswith("clip"):
             continue
         r_mjx, i_mjx = batch["out"][tag]
-        r_nat, i_nat = env.grasp_native(E.State(block_id=jnp.int32(bid), pose=jnp.asarray(pose)),
-                                        action)
+        r_nat, i_nat = native.grasp(env, E.State(block_id=jnp.int32(bid),
+                                                 pose=jnp.asarray(pose)), action)
         dz = abs(float(i_mjx["block_pos"][2]) - float(i_nat["block_pos"][2]))
         if r_mjx != r_nat or dz > 1e-2:
             mismatches.append((tag, bid, r_mjx, r_nat, dz))
@@ -318,44 +318,23 @@ def test_bad_inputs(env):
     with pytest.raises(ConfigError, match="env.camera.image_size"):
         EnvConfig(camera=CameraConfig(image_size=2)).validate()
     with pytest.raises(ValueError, match="block_id"):
-        env.mj_model_for_block(19)
+        env.scene.model(19)
 
 
 def test_native_model_layout(env):
-    m = env.mj_model_for_block(18)
-    assert (m.nq, m.nv, m.nu) == (E.NQ, E.NV, E.NU)
+    m = env.scene.model(18)
+    layout = env.scene.layout
+    assert (m.nq, m.nv, m.nu) == (scene.NQ, scene.NV, scene.NU)
     assert m.nmat >= 1
-    assert all(m.geom_group[g] == E.GRIPPER_GROUP for g in E.GRIPPER_GEOMS)
-    assert all(m.geom_group[g] != E.GRIPPER_GROUP for g in E.CUBE_GEOMS)
+    assert all(m.geom_group[g] == scene.GRIPPER_GROUP for g in layout.gripper)
+    assert all(m.geom_group[g] != scene.GRIPPER_GROUP for g in layout.cubes)
     b = blocks.block(18)
     np.testing.assert_allclose(m.body_mass[1], b.mass)
-    np.testing.assert_allclose(m.geom_pos[list(E.CUBE_GEOMS)], b.cube_centres, atol=1e-9)
+    np.testing.assert_allclose(m.geom_pos[list(layout.cubes)], b.cube_centres, atol=1e-9)
     # collision pairs: cubes-table and fingers-cubes only (as MJX enumerates them)
     from mujoco.mjx._src import collision_driver
 
     pairs = {frozenset((g1, g2)) for g1, g2, _ in collision_driver.geom_pairs(m)}
-    ok = {frozenset((E.TABLE_GEOM, c)) for c in E.CUBE_GEOMS}
-    ok |= {frozenset((f, c)) for f in E.FINGER_GEOMS for c in E.CUBE_GEOMS}
+    ok = {frozenset((layout.table, c)) for c in layout.cubes}
+    ok |= {frozenset((f, c)) for f in layout.fingers for c in layout.cubes}
     assert pairs == ok
-
-
-# sha256 of make_xml's output over every object of a set, concatenated in id order; recorded
-# from the MJCF f-string that scene.xml replaced (env.py at 9b72ce1, its last commit, with the
-# warp branch's changes), so a byte of difference fails
-SCENE_DIGESTS = {
-    "catalog": (EnvConfig(), "435d645543672e1ce5a2f1fff3cf333e7e7c9811d9d5a7617d8307fd222e8fda"),
-    "novel": (EnvConfig(objects="assets/novel.json"),
-              "51598d245b84e25b87592532281f4d10fa8dab45a25e51790d3d1a942cd4b44a"),
-    "custom": (EnvConfig(max_contact_points=12, dt=0.002, solver_iterations=6, ls_iterations=8,
-                         grip_force=20.0),
-               "66f62f1bf6e333acd999a9a08e2492ba9deb846d657981c0c3d810f9274793df"),
-}
-
-
-@pytest.mark.parametrize("name", SCENE_DIGESTS)
-def test_scene_template_makes_the_recorded_model(name):
-    cfg, digest = SCENE_DIGESTS[name]
-    h = hashlib.sha256()
-    for b in blocks.load(cfg.objects).ids:
-        h.update(E.make_xml(b, cfg).encode())
-    assert h.hexdigest() == digest

@@ -15,6 +15,7 @@ import trimesh
 from wce_mjx import blocks, evaluate, evaluator, figures, report, stats
 from wce_mjx import env as E
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, EvalConfig
+from wce_mjx.lab import native
 
 ROOT = Path(__file__).resolve().parents[1]
 NOVEL = ROOT / "assets" / "novel.json"
@@ -63,12 +64,13 @@ def test_sets_load_with_their_splits_and_parts(custom_env):
     np.testing.assert_allclose(mesh.inertia, l3.inertia, atol=1e-9)
     assert mesh.com_height == pytest.approx(l3.com_height)
     # the geom layout of a set: table, K cubes, P parts, palm, fingers
-    assert custom_env.cube_geoms == tuple(range(1, 8))
-    assert custom_env.part_geoms == (8, 9)
-    assert custom_env.finger_geoms == (11, 12)
-    m = custom_env.mj_model_for_block(41)
-    assert [m.geom(g).name for g in custom_env.part_geoms] == ["part0", "part1"]
-    assert m.geom(custom_env.palm_geom).name == "palm"
+    layout = custom_env.scene.layout
+    assert layout.cubes == tuple(range(1, 8))
+    assert layout.parts == (8, 9)
+    assert layout.fingers == (11, 12)
+    m = custom_env.scene.model(41)
+    assert [m.geom(g).name for g in layout.parts] == ["part0", "part1"]
+    assert m.geom(layout.palm).name == "palm"
 
 
 def test_mixed_batch_grasps_agree_with_native_mujoco(custom_env):
@@ -92,7 +94,7 @@ def test_mixed_batch_grasps_agree_with_native_mujoco(custom_env):
     np.testing.assert_array_equal(np.asarray(reward), expected)
     for k, (bid, g, want) in enumerate(cases):
         st = jax.tree_util.tree_map(lambda x, k=k: x[k], states)
-        r_nat, i_nat = env.grasp_native(st, np.asarray(actions[k]))
+        r_nat, i_nat = native.grasp(env, st, np.asarray(actions[k]))
         assert r_nat == want, (bid, g)
         assert abs(i_nat["lift"] - float(info["lift"][k])) < 0.01, (bid, g)
 

@@ -268,11 +268,12 @@ def test_depth_matches_mj_ray_every_block():
 def test_env_observe_matches_mj_ray_on_the_env_model():
     """GraspEnv.boxes -> render_boxes depth equals mj_ray on the env's own native model (gripper
     hovering over the block, excluded by its geom group); env.observe is observation() of it."""
-    from wce_mjx import env as env_mod
+    from wce_mjx import scene
     from wce_mjx.config import EnvConfig
+    from wce_mjx.env import GraspEnv
 
-    assert env_mod.GRIPPER_GROUP == GRIPPER_GROUP
-    env = env_mod.GraspEnv(EnvConfig(camera=CAM32))
+    assert scene.GRIPPER_GROUP == GRIPPER_GROUP
+    env = GraspEnv(EnvConfig(camera=CAM32))
     rng = np.random.default_rng(5)
     observe = jax.jit(env.observe)
     for bid in range(1, blocks.NUM_BLOCKS + 1):
@@ -280,12 +281,12 @@ def test_env_observe_matches_mj_ray_on_the_env_model():
                            jnp.float32)
         state = env.reset(jax.random.PRNGKey(0), bid, pose)
         out = _render(CAM32, *(np.asarray(a) for a in env.boxes(state)))
-        m = env.mj_model_for_block(bid)
+        m = env.scene.model(bid)
         d = mujoco.MjData(m)
         d.qpos[:] = np.asarray(env.initial_qpos(state, pose))  # gripper right above the block
         mujoco.mj_forward(m, d)
         dist, geom, _ = _mj_ray_image(m, d, CAM32)
-        slot = np.where(geom == env_mod.TABLE_GEOM, -1, np.where(geom < 0, -2, geom - 1))
+        slot = np.where(geom == env.scene.layout.table, -1, np.where(geom < 0, -2, geom - 1))
         np.testing.assert_array_equal(out["geom"], slot)
         hit = np.isfinite(dist)
         assert np.abs(out["depth"][hit] - dist[hit]).max() < DEPTH_TOL

@@ -39,30 +39,30 @@ def test_impl_and_its_settings_are_validated():
 
 @pytest.mark.skipif(HAVE_WARP, reason="checks the error where MuJoCo Warp is missing")
 def test_missing_warp_is_one_line_error_naming_the_extra_before_any_compile():
-    from wce_mjx import mjwarp
+    from wce_mjx.physics import mjx_warp
 
     for make in (lambda: EnvConfig(impl="warp").validate(),
                  lambda: E.GraspEnv(EnvConfig(impl="warp")),
-                 mjwarp.require):
+                 mjx_warp.require):
         with pytest.raises(ConfigError) as e:
             make()
-        assert str(e.value) == mjwarp.MISSING
-    assert "\n" not in mjwarp.MISSING and "wce_mjx[warp]" in mjwarp.MISSING
+        assert str(e.value) == mjx_warp.MISSING
+    assert "\n" not in mjx_warp.MISSING and "wce_mjx[warp]" in mjx_warp.MISSING
     p = subprocess.run([sys.executable, "-m", "wce_mjx.train", "--preset", "smoke",
                         "--env.impl", "warp"], capture_output=True, text=True, cwd=ROOT,
                        timeout=120)
     assert p.returncode == 2, p.stderr
-    assert mjwarp.MISSING in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert mjx_warp.MISSING in p.stderr and "Traceback" not in p.stderr, p.stderr
     p = subprocess.run([sys.executable, "-m", "wce_mjx.lab.bench.agree", "--grasps", "1"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 2 and mjwarp.MISSING in p.stderr, p.stderr
+    assert p.returncode == 2 and mjx_warp.MISSING in p.stderr, p.stderr
 
 
 def test_pooled_data_serves_every_world_of_the_call():
-    """mjwarp.pooled hands core the Data for all worlds of a call (MuJoCo Warp's contact
+    """mjx_warp.pooled hands core the Data for all worlds of a call (MuJoCo Warp's contact
     pool is one for them all): 1 unmapped, the batch under vmap, the product under nested
     vmaps and under vmap(scan(vmap)); outputs keep the caller's layout. No Warp needed."""
-    from wce_mjx import mjwarp
+    from wce_mjx.physics import mjx_warp
 
     sizes = []  # every pool built (a nested vmap traces its inner levels' too)
 
@@ -73,7 +73,7 @@ def test_pooled_data_serves_every_world_of_the_call():
     def core(x, y, d0):  # per world: the pool size it was given, and its own input back
         return {"pool": d0.shape[0] + 0 * x, "x": x + y}
 
-    f = mjwarp.pooled(core, make_data)
+    f = mjx_warp.pooled(core, make_data)
     x = jnp.arange(12, dtype=jnp.int32).reshape(2, 3, 2)
     assert int(jax.jit(f)(x[0, 0, 0], 1)["pool"]) == 1
     out = jax.jit(jax.vmap(f, in_axes=(0, None)))(x[0, :, 0], 10)
@@ -169,7 +169,7 @@ def test_warp_frames_follow_the_combined_models_geoms(warp_env):
     geoms sit one later than in each object's own model) starts from the same boxes as under
     impl="jax" and scores as grasp does."""
     jax_env = E.GraspEnv(EnvConfig(objects=agree.OBJECTS, camera=CAM))
-    assert warp_env._warp.mj_model.ngeom == warp_env.mj_model_for_block(25).ngeom + 1
+    assert warp_env.physics.mj_model.ngeom == warp_env.scene.model(25).ngeom + 1
     st = warp_env.reset(jax.random.PRNGKey(0), 25, jnp.array([0.03, -0.02, 0.4]))
     action = E.pose_to_action(E.grasp_to_world(
         jnp.asarray(warp_env.objects.block(25).grasps[0]), st.pose))

@@ -5,7 +5,7 @@ Read top to bottom: schedules -> exploration -> losses -> one update -> one roun
 The host (`wce_mjx.train`) only calls `make_trainer(...).chunk` in a loop, logs and saves.
 
 The algorithm does not know about grasping: it talks to a `Task` (below), which owns the
-worlds. `wce_mjx.env.GraspTask` is the grasp task (tests/pendulum.py: gymnax Pendulum-v1).
+worlds. `wce_mjx.task.GraspTask` is the grasp task (tests/pendulum.py: gymnax Pendulum-v1).
 
 Choices where the paper is silent (docs/choices.md says why):
 - Critic loss: binary cross-entropy on the critic's logit for a success-probability critic

@@ -88,7 +88,7 @@ def world_demo(out: Path, image_size: int = 128, objects: str = "") -> dict:
     st = jax.tree_util.tree_map(lambda x: x[g], states)
     fr = env.grasp_frames(st, planned[g], every=8)
     valid = np.asarray(fr["box_valid"]).copy()
-    valid[len(env.cube_geoms)] = False  # hide the palm: it would cover the block from above
+    valid[len(env.scene.layout.cubes)] = False  # hide the palm: it would cover the block from above
     half, shown, cam = fr["box_half"], jnp.asarray(valid), env.config.camera
 
     def frame(pos: jax.Array, mat: jax.Array) -> jax.Array:

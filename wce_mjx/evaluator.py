@@ -22,8 +22,9 @@ import numpy as np
 
 from wce_mjx import search, sharding, stats
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig, TrainConfig
-from wce_mjx.env import GraspEnv, GraspTask, batch_grasp, batch_observe, batch_reset
+from wce_mjx.env import GraspEnv, batch_grasp, batch_observe, batch_reset
 from wce_mjx.networks import Networks
+from wce_mjx.task import GraspTask
 
 SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
 

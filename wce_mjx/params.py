@@ -20,7 +20,7 @@ from typing import Any
 
 import jax
 
-from wce_mjx import checkpoints, env, runs
+from wce_mjx import checkpoints, runs, task
 from wce_mjx.config import TrainConfig
 from wce_mjx.networks import Networks, abstract_params, make_networks
 
@@ -29,8 +29,8 @@ PHASES = ("ddpg", "sl")
 
 def networks(cfg: TrainConfig) -> Networks:
     """The actor and critic of a run: `cfg.net` on the grasp world's observations
-    (`env.obs_shape(cfg.env)`) and actions (`env.ACTION_DIM`)."""
-    return make_networks(cfg.net, env.obs_shape(cfg.env), env.ACTION_DIM, env.CRITIC_OUTPUT,
+    (`task.obs_shape(cfg.env)`) and actions (`task.ACTION_DIM`)."""
+    return make_networks(cfg.net, task.obs_shape(cfg.env), task.ACTION_DIM, task.CRITIC_OUTPUT,
                          cfg.env)
 
 

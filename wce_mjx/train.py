@@ -41,9 +41,10 @@ from wce_mjx.config import (
     SLConfig,
     TrainConfig,
 )
-from wce_mjx.env import GraspEnv, GraspTask
+from wce_mjx.env import GraspEnv
 from wce_mjx.networks import Networks
 from wce_mjx.runs import RUNS, Logger, load_config, record_segment, resolve_run
+from wce_mjx.task import GraspTask
 
 
 def _smoke() -> TrainConfig:

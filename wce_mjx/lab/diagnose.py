@@ -79,8 +79,8 @@ def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
     """Each seed's critic (params with a leading seed axis) on n uniform random grasps of the
     training blocks at placements drawn from `key`: probe.critic_scores (ROC AUC, ...), plus the
     grasps' successes. The base rate is those grasps' own success rate."""
-    from wce_mjx.env import GraspTask
     from wce_mjx.lab import probe
+    from wce_mjx.task import GraspTask
 
     data = evaluator.uniform_grasps(GraspTask(env), key, n, min(batch, n))
     q_of = jax.jit(lambda p, obs, a: probe.critic_q(nets, p, obs, a))

@@ -98,8 +98,9 @@ def run(cfg: ProbeConfig, progress: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
 
     from wce_mjx.ddpg import adam_l2
-    from wce_mjx.env import GraspEnv, GraspTask
+    from wce_mjx.env import GraspEnv
     from wce_mjx.networks import make_networks
+    from wce_mjx.task import GraspTask
 
     cfg.validate()
     task = GraspTask(GraspEnv(cfg.env))

@@ -1,5 +1,5 @@
 """The same physics on both MJX implementations: grasp outcomes of `impl="warp"` (MuJoCo Warp)
-and `impl="jax"` against native MuJoCo (`GraspEnv.grasp_native`, C `mj_step` on each object's
+and `impl="jax"` against native MuJoCo (`lab.native.grasp`, C `mj_step` on each object's
 own MjModel) at the same placements and the same open-loop controls.
 
 Objects: the catalog and its novel companion (assets/novel.json: 26 objects, 2 of them
@@ -36,6 +36,7 @@ import numpy as np
 
 from wce_mjx import env as E
 from wce_mjx.config import ConfigError, EnvConfig
+from wce_mjx.lab import native as nat
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 OBJECTS = "assets/novel.json"
@@ -112,8 +113,8 @@ def simulate(env: E.GraspEnv, states: E.State, actions: jax.Array, batch: int,
 
 def native(env: E.GraspEnv, states: E.State, actions: jax.Array) -> dict[str, np.ndarray]:
     """reward and lift of every grasp in C MuJoCo."""
-    res = [env.grasp_native(E.State(block_id=states.block_id[k], pose=states.pose[k]),
-                            np.asarray(actions[k])) for k in range(int(actions.shape[0]))]
+    res = [nat.grasp(env, E.State(block_id=states.block_id[k], pose=states.pose[k]),
+                     np.asarray(actions[k])) for k in range(int(actions.shape[0]))]
     return {"reward": np.array([r for r, _ in res], np.float32),
             "lift": np.array([i["lift"] for _, i in res], np.float32)}
 

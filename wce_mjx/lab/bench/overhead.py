@@ -58,8 +58,9 @@ def run(quick: bool, out: Path = DEFAULT_OUT) -> list[dict[str, Any]]:
 def _sl_and_updates(base: TrainConfig, reps: int, add: Any) -> None:
     """SL chunk vs one iteration vs its pieces; one DDPG update alone vs num_envs in a scan."""
     from wce_mjx import sl
-    from wce_mjx.env import GraspEnv, GraspTask
+    from wce_mjx.env import GraspEnv
     from wce_mjx.networks import make_networks
+    from wce_mjx.task import GraspTask
 
     cg = {"conv_grad": base.net.conv_grad}
     # --- SL: chunk vs one iteration vs its pieces

@@ -64,8 +64,9 @@ def _variant(cfg: TrainConfig, reps: int) -> list[dict[str, Any]]:
 def pieces(cfg: TrainConfig) -> tuple[Any, Any, Any]:
     """(task, networks, DDPG trainer) of a config, to time parts of a round alone."""
     from wce_mjx import ddpg
-    from wce_mjx.env import GraspEnv, GraspTask
+    from wce_mjx.env import GraspEnv
     from wce_mjx.networks import make_networks
+    from wce_mjx.task import GraspTask
 
     task = GraspTask(GraspEnv(cfg.env))
     nets = make_networks(cfg.net, task.obs_shape, 3, env=cfg.env)

@@ -2,7 +2,7 @@
 
 Native: `mujoco.rollout.rollout` on all CPU threads, the same model (block 3, I3, the
 representative block: MJX always simulates 6 cube geoms, so its cost does not depend on the
-block), the same initial states and the same open-loop controls (env.native_inputs).
+block), the same initial states and the same open-loop controls (lab.native.inputs).
 Episodes: I3 at uniform random poses, gripped at its centre across the 5 cm side (the grasp
 moved with the block), so every episode closes on and lifts the block. One more MJX row
 ("mixed") runs random predefined grasps of all 18 blocks through the same compiled executable
@@ -34,6 +34,7 @@ from mujoco import rollout
 from wce_mjx import blocks
 from wce_mjx import env as E
 from wce_mjx.config import EnvConfig
+from wce_mjx.lab import native as nat
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 BLOCK = 3  # I3
@@ -92,14 +93,14 @@ def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None) -> di
 def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
     threads = threads or os.cpu_count() or 1
     states, actions = _i3_batch(env, n)
-    m = env.mj_model_for_block(BLOCK)
+    m = env.scene.model(BLOCK)
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     x0 = np.zeros((n, mujoco.mj_stateSize(m, spec)))
     ctrl = np.zeros((n, env.n_steps, m.nu))
     for i in range(n):
         st = E.State(block_id=states.block_id[i], pose=states.pose[i])
-        qpos, c = env.native_inputs(st, np.asarray(actions[i]))
+        qpos, c = nat.inputs(env, st, np.asarray(actions[i]))
         mujoco.mj_resetData(m, d)
         d.qpos[:] = qpos
         mujoco.mj_getState(m, d, x0[i], spec)

@@ -1,5 +1,6 @@
-"""The grasp world on MuJoCo Warp (`EnvConfig.impl = "warp"`): what `env.GraspEnv` needs
-beyond MJX's JAX implementation. docs/warp.md has the measurements behind each point.
+"""MuJoCo Warp through MJX (`EnvConfig.impl = "warp"`): the world's physics on MuJoCo Warp,
+and what it needs beyond MJX's JAX implementation (physics/mjx_jax.py, whose per-object
+tables and step scan it shares). docs/warp.md has the measurements behind each point.
 
 One model for every object. MuJoCo Warp lets a model field differ per world only where
 `mujoco.mjx.warp.types._BATCH_DIM["Model"]` says so, and MJX passes a field per world only
@@ -7,7 +8,7 @@ if it is an array of `mjx.Model` (geom_dataid, which mesh a geom is, is batched 
 Warp but a static numpy field of `mjx.Model`, one for all worlds). Every field that differs
 between a set's polycube models is among them (geom_pos, geom_size, geom_aabb, geom_rbound,
 body_mass, body_inertia, body_iquat, body_invweight0, body_subtreemass, dof_invweight0, ...)
-except dof_M0, which MuJoCo Warp does not read; `GraspEnv` gathers them by block id as under
+except dof_M0, which MuJoCo Warp does not read; they are gathered by object row as under
 impl="jax". Mesh vertices may not differ per world, so the model of a set with meshes
 (`combined_model`) holds every mesh object's convex parts as geoms of the block body at
 once, in place of the part slots; per object, the parts of the other objects are parked:
@@ -21,9 +22,9 @@ call shares, and `njmax` constraint rows per world; a contact or row past either
 (the counters nacon and nefc still count it). `pooled` sizes the pool from the number of
 worlds a call maps over (naconmax = worlds x EnvConfig.warp_contacts, nested vmaps
 multiplied), so `jax.vmap(env.grasp)` needs no batch size up front, and `WarpWorld.overflow`
-flags a step that needed more.
+flags a step that needed more: the world then scores it 0 (`Rollout.dropped`).
 
-Imported by `env.py` only under impl="warp", so `warp` is never imported otherwise.
+`warp` itself is imported only when an impl="warp" world is built (`require`).
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ import mujoco
 import numpy as np
 
 from wce_mjx.config import ConfigError, EnvConfig
+from wce_mjx.physics.interface import Rollout
+from wce_mjx.physics.mjx_jax import per_object_fields, scan
+from wce_mjx.scene import Scene
 
 MISSING = ("env.impl: 'warp' needs MuJoCo Warp: pip install 'wce_mjx[warp]' "
            "(warp-lang==1.18.0)")
@@ -69,13 +73,12 @@ def _quiet(mx: Any) -> Any:
     return mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=keep)))
 
 
-def combined_model(xml0: str, parts: list[list[np.ndarray]]) -> tuple[mujoco.MjModel,
-                                                                        np.ndarray]:
-    """The first object's scene (`xml0`) with its part slots replaced by every object's own
-    convex parts (`parts[r]`: vertices of object row r's parts; [] for a polycube) as mesh
-    geoms of the block body, with the box slots' contact settings; and the owner row
-    int32[G] of every geom (-1 for those no object owns: table, boxes, gripper)."""
-    spec = mujoco.MjSpec.from_string(xml0)
+def combined_model(spec: mujoco.MjSpec, parts: list[list[np.ndarray]]
+                   ) -> tuple[mujoco.MjModel, np.ndarray]:
+    """The first object's scene (`spec`, changed in place) with its part slots replaced by
+    every object's own convex parts (`parts[r]`: vertices of object row r's parts; [] for a
+    polycube) as mesh geoms of the block body, with the box slots' contact settings; and the
+    owner row int32[G] of every geom (-1 for those no object owns: table, boxes, gripper)."""
     block, cube0 = spec.body("block"), spec.geom("cube0")
     for g in [g for g in block.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH]:
         mesh = g.meshname
@@ -141,15 +144,15 @@ def pooled(core: Callable[..., Any], make_data: Callable[[int], Any]) -> Callabl
 class WarpWorld:
     """The MuJoCo Warp model of an object set and its Data per number of worlds.
 
-    models: every object's own MjModel (table rows, in the set's order); xml0: the first
-    object's MJCF; parts: every object's own convex parts (`Block.parts`; () for a
+    models: every object's own MjModel (table rows, in the set's order); spec0: the first
+    object's scene; parts: every object's own convex parts (`Block.parts`; () for a
     polycube)."""
 
-    def __init__(self, models: list[mujoco.MjModel], config: EnvConfig, xml0: str,
+    def __init__(self, models: list[mujoco.MjModel], config: EnvConfig, spec0: mujoco.MjSpec,
                  parts: list[list[np.ndarray]]):
         self.mjx = mjx = require()
         self.config = config
-        self.mj_model, self.owner = combined_model(xml0, [list(p) for p in parts])
+        self.mj_model, self.owner = combined_model(spec0, [list(p) for p in parts])
         self._models = models
         self._check_combined(models)
         self.mx = _quiet(mjx.put_model(self.mj_model, impl="warp"))
@@ -158,9 +161,9 @@ class WarpWorld:
         ours = np.flatnonzero(self.owner < 0)
         theirs = np.flatnonzero(m0.geom_type != mujoco.mjtGeom.mjGEOM_MESH)
         self._geom_map = dict(zip(ours, theirs, strict=True))  # combined -> own geom id
-        nb = 1 + max(np.flatnonzero(m0.geom_bodyid == m0.body("block").id))
-        k = self.mj_model.ngeom - m0.ngeom
-        self.gripper_geoms = tuple(g + k for g in range(nb, m0.ngeom))  # palm, fingers
+        # own geom id -> combined geom id, for every geom but the part slots: the table and
+        # box slots keep their ids, the gripper's come after all objects' parts
+        self.geom_id = {int(own): int(c) for c, own in self._geom_map.items()}
         self.njmax = ROWS_PER_CONTACT * config.warp_contacts
         self._data: dict[int, Any] = {}
 
@@ -246,3 +249,49 @@ class WarpWorld:
         """bool[]: this step needed more contacts (of the pool, all worlds together) or more
         constraint rows (of this world) than the Data holds."""
         return (d._impl.nacon[0] > d._impl.naconmax) | (d._impl.nefc > self.njmax)
+
+
+class MjxWarp:
+    """The set's objects on MuJoCo Warp (module docstring): `Physics` over a `WarpWorld`."""
+
+    impl = "warp"
+
+    def __init__(self, scene: Scene):
+        models = list(scene.models)
+        self._world = world = WarpWorld(models, scene.config, scene.spec(0),
+                                        [b.parts for b in scene.objects.blocks])
+        self.mx = world.mx
+        self.block_fields = per_object_fields(models, self.mx)
+        self._tables = world.tables(self.block_fields)  # the same fields as Warp holds them
+        self._pooled: dict[tuple[int, ...], Callable[..., Any]] = {}
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        """The one MjModel MuJoCo Warp simulates (`combined_model`)."""
+        return self._world.mj_model
+
+    def model(self, row: jax.Array) -> Any:
+        """The MJX (Warp) model of object table row `row` (traced ok): per-object fields
+        gathered; the parts of the other objects parked by their geom_margin."""
+        return self.mx.tree_replace({k: v[row] for k, v in self._tables.items()})
+
+    def rollout(self, row: jax.Array, qpos0: jax.Array, ctrl: jax.Array,
+                geoms: tuple[int, ...] = ()) -> Rollout:
+        """`Physics.rollout` (physics/interface.py); stats: overflow bool[] (a step needed
+        more contacts or constraint rows than the Data holds; also `dropped`), nefc int32[]
+        (this world's most constraint rows in a step), nacon int32[] (the call's most
+        contacts in a step, all its worlds together). A part slot's geom has no pose here
+        (the combined model has every object's parts instead): KeyError."""
+        if geoms not in self._pooled:
+            world = self._world
+            ids = tuple(world.geom_id[g] for g in geoms)
+
+            def core(row, qpos0, ctrl, d0):
+                r, (over, nefc, nacon) = scan(
+                    self.model(row), d0.replace(qpos=qpos0), ctrl, ids,
+                    extra=lambda d: (world.overflow(d), d._impl.nefc, d._impl.nacon[0]))
+                stats = dict(overflow=jnp.any(over), nefc=jnp.max(nefc), nacon=jnp.max(nacon))
+                return r.replace(dropped=stats["overflow"], stats=stats)
+
+            self._pooled[geoms] = pooled(core, world.data)
+        return self._pooled[geoms](row, qpos0, ctrl)

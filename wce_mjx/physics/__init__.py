@@ -1,0 +1,29 @@
+"""The world's physics, one implementation per `EnvConfig.impl` behind one interface
+(physics/interface.py: `Physics.rollout` -> `Rollout`).
+
+    jax   MJX's JAX implementation (physics/mjx_jax.py), the default
+    warp  MuJoCo Warp through MJX (physics/mjx_warp.py; the `warp` extra, docs/warp.md)
+
+Another implementation is one more module with a class built from a `scene.Scene` that has
+`impl` and `rollout`, named in IMPLEMENTATIONS (and in config.IMPLS, which validates the
+flag); the world (env.py) does not change.
+"""
+
+from __future__ import annotations
+
+from wce_mjx.physics import mjx_jax, mjx_warp
+from wce_mjx.physics.interface import Physics, Rollout
+from wce_mjx.scene import Scene
+
+IMPLEMENTATIONS = {"jax": mjx_jax.MjxJax, "warp": mjx_warp.MjxWarp}
+
+
+def make(scene: Scene) -> Physics:
+    """The implementation `scene.config.impl` names, built for the scene's objects."""
+    impl = scene.config.impl
+    if impl not in IMPLEMENTATIONS:
+        raise ValueError(f"env.impl: must be one of {tuple(IMPLEMENTATIONS)}, got {impl!r}")
+    return IMPLEMENTATIONS[impl](scene)
+
+
+__all__ = ["IMPLEMENTATIONS", "Physics", "Rollout", "make"]
