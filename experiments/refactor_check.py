@@ -4,7 +4,8 @@
 compiled MjModel (`GraspEnv.scene.models`, in id order; float fields also as float32,
 what MJX and MuJoCo Warp simulate) and (2) the outcomes of a fixed sample of random grasps per
 object class through `batch_grasp` under impl="jax": every `info` field bit for bit.
-`compare` reads two records and says which fields and grasps differ.
+`native` adds (3): the same grasps in C MuJoCo (`mj_step` in float64 on each object's own
+model), reward and lift. `compare` reads two records and says which fields and grasps differ.
 
 Object sets: the catalog (assets/blocks.json), the catalog with other options and a stronger
 grip (CUSTOM: dt, solver iterations, MJX's max_contact_points, grip force), the novel set
@@ -16,13 +17,16 @@ uniform in 80% of the workspace and its yaw uniform, the grasp point uniform in 
 60% of the object's reach around its COM, the grasp yaw uniform), BATCH worlds a call.
 
     python experiments/refactor_check.py record --out DIR [--grasps 1000]
+    python experiments/refactor_check.py native --out DIR [--grasps 1000]
     python experiments/refactor_check.py compare DIR_BEFORE DIR_AFTER
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
+import io
 import json
 import math
 import platform
@@ -149,20 +153,56 @@ def record(out: Path, grasps: int) -> None:
                                      + "\n")
 
 
+def read_by_the_world() -> set[str]:
+    """The model fields the world's physics reads: those mjx.Model carries, the options and
+    the statistics but stat.center (the viewer's centre of the model)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx
+    env = E.GraspEnv(EnvConfig())
+    m = env.scene.models[0] if hasattr(env, "scene") else env.mj_model_for_block(1)
+    mx = mjx.put_model(m, impl="jax")
+    return {k for k in _leaves(m) if k.startswith("opt.") or hasattr(mx, k) or (
+        k.startswith("stat.") and k != "stat.center")}
+
+
+def native(out: Path, grasps: int) -> None:
+    """C MuJoCo's reward and lift of the first `grasps` grasps of every class (native.npz)."""
+    try:
+        from wce_mjx.lab.native import grasp
+    except ImportError:  # the world before issue 35's refactor (231fb97)
+        def grasp(env, state, action):
+            return env.grasp_native(state, action)
+    arrays = {}
+    for k, (cls, (set_name, ids)) in enumerate(CLASSES.items()):
+        env = E.GraspEnv(SETS[set_name])
+        states, actions = sample(env, ids, GRASPS, seed=k)
+        res = [grasp(env, E.State(block_id=states.block_id[i], pose=states.pose[i]),
+                     np.asarray(actions[i])) for i in range(grasps)]
+        arrays[f"{cls}/reward"] = np.array([r for r, _ in res], np.float32)
+        arrays[f"{cls}/lift"] = np.array([i["lift"] for _, i in res], np.float64)
+        print(f"{cls}: native success {arrays[f'{cls}/reward'].mean():.3f}", flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out / "native.npz", **arrays)
+
+
 def compare(a: Path, b: Path) -> int:
-    """Print the differences of two records; 0 if the models (float32) and every grasp output
-    are identical."""
+    """Print the differences of two records; 0 if every field the world reads (float fields as
+    float32) and every grasp output are identical."""
     ma, mb = (json.loads((p / "models.json").read_text()) for p in (a, b))
+    read = read_by_the_world()
     bad = 0
     for s in sorted(set(ma) | set(mb)):
         fa, fb = ma.get(s, {}), mb.get(s, {})
         only = sorted(set(fa) ^ set(fb))
         d64 = sorted(f for f in set(fa) & set(fb) if fa[f]["f64"] != fb[f]["f64"])
         d32 = sorted(f for f in set(fa) & set(fb) if fa[f].get("f32") != fb[f].get("f32"))
-        print(f"models {s}: {len(set(fa) & set(fb))} fields in both; "
-              f"only in one: {only or 'none'}; f64 differs: {d64 or 'none'}; "
-              f"f32 differs: {d32 or 'none'}")
-        bad += len(d32) + len([f for f in d64 if "f32" not in fa[f]])
+        exact = [f for f in d64 if "f32" not in fa[f]]  # integer fields: no float32 digest
+        worse = sorted({f for f in d32 + exact if f in read} | set(only))
+        print(f"models {s}: {len(set(fa) & set(fb))} fields, {len(read & set(fa))} read by the "
+              f"world; only in one record: {only or 'none'}; float64 differs: {d64 or 'none'}; "
+              f"float32 or exact differs: {sorted(set(d32 + exact)) or 'none'}, of them read "
+              f"by the world: {worse or 'none'}")
+        bad += len(worse)
     ga, gb = (np.load(p / "grasps.npz") for p in (a, b))
     classes = sorted({k.split("/")[0] for k in ga.files})
     for cls in classes:
@@ -175,6 +215,15 @@ def compare(a: Path, b: Path) -> int:
         print(f"grasps {cls}: {n} grasps, identical rewards {same_r}/{n}; "
               f"fields not bit-identical: {diff or 'none'}")
         bad += len(diff)
+    if (a / "native.npz").exists() and (b / "native.npz").exists():
+        na, nb = np.load(a / "native.npz"), np.load(b / "native.npz")
+        for cls in sorted({k.split("/")[0] for k in na.files}):
+            ra, rb = na[f"{cls}/reward"], nb[f"{cls}/reward"]
+            dl = np.abs(na[f"{cls}/lift"] - nb[f"{cls}/lift"])
+            print(f"native {cls} (C MuJoCo, float64; not part of the verdict): {len(ra)} "
+                  f"grasps, identical rewards {int(np.sum(ra == rb))}/{len(ra)}, lift "
+                  f"identical {int(np.sum(dl == 0))}/{len(ra)}, max |lift difference| "
+                  f"{dl.max():.2e} m")
     print("IDENTICAL" if bad == 0 else f"DIFFERENT ({bad} fields)")
     return 0 if bad == 0 else 1
 
@@ -186,12 +235,18 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("record")
     r.add_argument("--out", required=True)
     r.add_argument("--grasps", type=int, default=GRASPS)
+    n = sub.add_parser("native")
+    n.add_argument("--out", required=True)
+    n.add_argument("--grasps", type=int, default=GRASPS)
     c = sub.add_parser("compare")
     c.add_argument("before")
     c.add_argument("after")
     a = p.parse_args(argv)
     if a.cmd == "record":
         record(Path(a.out), a.grasps)
+        return 0
+    if a.cmd == "native":
+        native(Path(a.out), a.grasps)
         return 0
     return compare(Path(a.before), Path(a.after))
 
