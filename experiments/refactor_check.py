@@ -14,7 +14,8 @@ grip (CUSTOM: dt, solver iterations, MJX's max_contact_points, grip force), the 
 Classes (CLASSES): the catalog's polycubes, the novel polycubes, the novel set's meshes and the
 mesh set's meshes; per class GRASPS random grasps (an object of the class uniform, its COM
 uniform in 80% of the workspace and its yaw uniform, the grasp point uniform in the disc of
-60% of the object's reach around its COM, the grasp yaw uniform), BATCH worlds a call.
+60% of the object's reach around its COM, the grasp yaw uniform: `lab.bench.agree`'s
+random_grasps), BATCH worlds a call.
 
     python experiments/refactor_check.py record --out DIR [--grasps 1000]
     python experiments/refactor_check.py native --out DIR [--grasps 1000]
@@ -28,7 +29,6 @@ import contextlib
 import hashlib
 import io
 import json
-import math
 import platform
 import subprocess
 import sys
@@ -36,12 +36,12 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from wce_mjx import env as E
 from wce_mjx.config import EnvConfig
+from wce_mjx.lab.bench import agree
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = "tests/data/meshes/set.json"
@@ -57,7 +57,6 @@ CLASSES: dict[str, tuple[str, tuple[int, ...]]] = {  # class -> (set, object ids
     "mesh-set": ("meshes", (1, 2, 3))}
 GRASPS = 1000
 BATCH = 250  # worlds per batch_grasp call (one compiled program per set)
-REACH = 0.6
 
 
 def _leaves(m: mujoco.MjModel) -> dict[str, np.ndarray]:
@@ -97,24 +96,6 @@ def model_digests(cfg: EnvConfig) -> dict[str, dict[str, str]]:
     return out
 
 
-def sample(env: E.GraspEnv, ids: tuple[int, ...], n: int, seed: int):
-    """n random grasps of objects `ids` (module docstring): states and actions."""
-    rng = np.random.default_rng(seed)
-    h = 0.8 * env.config.workspace_half
-    bid = rng.choice(np.asarray(ids, np.int32), n)
-    pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
-                     rng.uniform(-math.pi, math.pi, n)], 1).astype(np.float32)
-    reach = REACH * np.array([float(np.hypot(*env.objects.block(int(b)).footprint.T).max())
-                              for b in bid])
-    r, phi = reach * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(-math.pi, math.pi, n)
-    grasp = np.stack([r * np.cos(phi), r * np.sin(phi),
-                      rng.uniform(-math.pi / 2, math.pi / 2, n)], 1).astype(np.float32)
-    states = E.State(block_id=jnp.asarray(bid, jnp.int32), pose=jnp.asarray(pose))
-    actions = E.pose_to_action(E.grasp_to_world(jnp.asarray(grasp), jnp.asarray(pose)),
-                               env.config)
-    return states, actions
-
-
 def record(out: Path, grasps: int) -> None:
     out.mkdir(parents=True, exist_ok=True)
     commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT,
@@ -129,7 +110,7 @@ def record(out: Path, grasps: int) -> None:
     summary = {}
     for k, (cls, (set_name, ids)) in enumerate(CLASSES.items()):
         env = E.GraspEnv(SETS[set_name])
-        states, actions = sample(env, ids, grasps, seed=k)
+        states, actions = agree.random_grasps(env, ids, grasps, seed=k)
         t = time.perf_counter()
         outs = []
         for lo in range(0, grasps, BATCH):
@@ -175,7 +156,7 @@ def native(out: Path, grasps: int) -> None:
     arrays = {}
     for k, (cls, (set_name, ids)) in enumerate(CLASSES.items()):
         env = E.GraspEnv(SETS[set_name])
-        states, actions = sample(env, ids, GRASPS, seed=k)
+        states, actions = agree.random_grasps(env, ids, GRASPS, seed=k)
         res = [grasp(env, E.State(block_id=states.block_id[i], pose=states.pose[i]),
                      np.asarray(actions[i])) for i in range(grasps)]
         arrays[f"{cls}/reward"] = np.array([r for r, _ in res], np.float32)
