@@ -27,7 +27,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from wce_mjx import checkpoints, cli, env, runs
+from wce_mjx import checkpoints, cli, runs, task
 from wce_mjx.config import ConfigError, TrainConfig
 from wce_mjx.networks import Networks, abstract_params, make_networks
 
@@ -36,8 +36,8 @@ PHASES = ("ddpg", "sl")
 
 def networks(cfg: TrainConfig) -> Networks:
     """The actor and critic of a run: `cfg.net` on the grasp world's observations
-    (`env.obs_shape(cfg.env)`) and actions (`env.ACTION_DIM`)."""
-    return make_networks(cfg.net, env.obs_shape(cfg.env), env.ACTION_DIM, env.CRITIC_OUTPUT,
+    (`task.obs_shape(cfg.env)`) and actions (`task.ACTION_DIM`)."""
+    return make_networks(cfg.net, task.obs_shape(cfg.env), task.ACTION_DIM, task.CRITIC_OUTPUT,
                          cfg.env)
 
 
