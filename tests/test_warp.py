@@ -28,7 +28,8 @@ CAM = CameraConfig(image_size=16)
 
 
 def test_impl_and_its_settings_are_validated():
-    with pytest.raises(ConfigError, match=r"env\.impl: must be one of \('jax', 'warp'\)"):
+    with pytest.raises(ConfigError,
+                       match=r"env\.impl: must be one of \('jax', 'warp', 'native'\)"):
         EnvConfig(impl="cuda").validate()
     with pytest.raises(ConfigError, match=r"env\.warp_contacts: must be >= 1"):
         EnvConfig(warp_contacts=0).validate()

@@ -49,7 +49,7 @@ class CameraConfig:
                f"must be > 0, got {self.depth_range}")
 
 
-IMPLS = ("jax", "warp")  # EnvConfig.impl
+IMPLS = ("jax", "warp", "native")  # EnvConfig.impl
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,8 +70,9 @@ class EnvConfig:
     # MJX only: the solver gets at most this many contacts per world (the deepest ones; the
     # scene has 72 candidates, at most ~44 touch at once); -1 keeps all. Native MuJoCo ignores it.
     max_contact_points: int = -1
-    # which MJX implementation simulates the grasp (docs/warp.md): "jax" (MJX's JAX
-    # implementation) or "warp" (MuJoCo Warp, through MJX; needs the `warp` extra)
+    # which physics simulates the grasp (wce_mjx/physics/): "jax" (MJX's JAX implementation),
+    # "warp" (MuJoCo Warp through MJX; needs the `warp` extra, docs/warp.md) or "native" (C
+    # MuJoCo on the host's CPU cores through a JAX callback; docs/gpu.md)
     impl: str = "jax"
     # impl="warp" only: contacts per world. A call of W worlds gets naconmax = W x this contacts
     # (one pool that all its worlds share) and njmax = 4 x this constraint rows per world (a
@@ -111,6 +112,9 @@ class EnvConfig:
                    "MuJoCo Warp ignores it: keep -1 with impl=warp")
             _check(importlib.util.find_spec("warp") is not None, f"{prefix}.impl",
                    "'warp' needs MuJoCo Warp: pip install 'wce_mjx[warp]' (warp-lang==1.18.0)")
+        if self.impl == "native":
+            _check(self.max_contact_points == -1, f"{prefix}.max_contact_points",
+                   "C MuJoCo ignores it: keep -1 with impl=native")
         self.camera.validate(f"{prefix}.camera")
         _check(isinstance(self.objects, str), f"{prefix}.objects",
                f"must be a file name (\"\" = the catalog), got {self.objects!r}")

@@ -1,8 +1,11 @@
 """The world's physics, one implementation per `EnvConfig.impl` behind one interface
 (physics/interface.py: `Physics.rollout` -> `Rollout`).
 
-    jax   MJX's JAX implementation (physics/mjx_jax.py), the default
-    warp  MuJoCo Warp through MJX (physics/mjx_warp.py; the `warp` extra, docs/warp.md)
+    jax     MJX's JAX implementation (physics/mjx_jax.py), the default
+    warp    MuJoCo Warp through MJX (physics/mjx_warp.py; the `warp` extra, docs/warp.md)
+    native  C MuJoCo on each object's own MjModel (`mujoco.rollout`, one thread per CPU
+            core) on the host behind `jax.pure_callback` (physics/native.py; not
+            differentiable)
 
 Another implementation is one more module with a class built from a `scene.Scene` that has
 `impl` and `rollout`, named in IMPLEMENTATIONS (and in config.IMPLS, which validates the
@@ -11,11 +14,11 @@ flag); the world (env.py) does not change.
 
 from __future__ import annotations
 
-from wce_mjx.physics import mjx_jax, mjx_warp
+from wce_mjx.physics import mjx_jax, mjx_warp, native
 from wce_mjx.physics.interface import Physics, Rollout
 from wce_mjx.scene import Scene
 
-IMPLEMENTATIONS = {"jax": mjx_jax.MjxJax, "warp": mjx_warp.MjxWarp}
+IMPLEMENTATIONS = {"jax": mjx_jax.MjxJax, "warp": mjx_warp.MjxWarp, "native": native.Native}
 
 
 def make(scene: Scene) -> Physics:

@@ -28,8 +28,9 @@ class Rollout:
     # forward pass of that step, i.e. of the state before its integration); None if G = 0
     geom_xpos: jax.Array | None
     geom_xmat: jax.Array | None
-    # bool[]: the implementation dropped contacts or constraint rows this world needed (its
-    # outcome cannot be trusted; the world scores it 0); False where nothing is ever dropped
+    # bool[]: the implementation dropped contacts or constraint rows this world needed, or
+    # (native) MuJoCo warned and stopped it: its outcome cannot be trusted, the world scores
+    # it 0; False where nothing is ever dropped
     dropped: jax.Array
     # the implementation's own diagnostics, added to the grasp's info (jax: none; warp:
     # overflow, nefc, nacon: docs/warp.md)
