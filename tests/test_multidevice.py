@@ -35,7 +35,7 @@ def test_on_four_cpu_devices():
                         str(Path(__file__))], cwd=root, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
     last = r.stdout.strip().splitlines()[-1]
-    assert "6 passed" in last, last  # every 4-device test ran (none skipped)
+    assert "7 passed" in last, last  # every 4-device test ran (none skipped)
 
 
 def _close(a, b, tol=1e-5):
@@ -132,3 +132,28 @@ def test_device_count_validation():
 def test_single_device_needs_no_mesh():
     assert sharding.mesh_for(1, 5) is None
     assert dataclasses.is_dataclass(train.Phase)
+
+
+@needs4
+def test_sharded_native_grasps_equal_one_device():
+    """impl="native" under auto-sharding: the host callback runs once with the whole batch
+    gathered (physics/native.py), and every world's outcome equals the one-device run's. The
+    32 worlds' controls (172 KB) are over the 100 KiB at which jax.pure_callback's operand
+    copy deadlocks on several CPU devices (why physics/native.py has its own host call)."""
+    from wce_mjx import env as E
+    from wce_mjx.config import EnvConfig
+
+    from .test_env import _build_cases
+
+    env = E.GraspEnv(EnvConfig(impl="native"))
+    cases = _build_cases()[:32]
+    states = E.State(block_id=jnp.array([c[1] for c in cases], jnp.int32),
+                     pose=jnp.asarray(np.stack([c[2] for c in cases])))
+    actions = jnp.asarray(np.stack([c[3] for c in cases]))
+    r1, i1 = E.batch_grasp(env, states, actions)
+    mesh = sharding.make_mesh(4)
+    r4, i4 = E.batch_grasp(env, *sharding.shard_batch((states, actions), mesh))
+    assert len(r4.sharding.device_set) == 4
+    np.testing.assert_array_equal(np.asarray(r1), np.asarray(r4))
+    np.testing.assert_array_equal(np.asarray(i1["lift"]), np.asarray(i4["lift"]))
+    assert float(np.asarray(r1).mean()) > 0.5  # the predefined grasps lift

@@ -4,7 +4,7 @@
     jax     MJX's JAX implementation (physics/mjx_jax.py), the default
     warp    MuJoCo Warp through MJX (physics/mjx_warp.py; the `warp` extra, docs/warp.md)
     native  C MuJoCo on each object's own MjModel (`mujoco.rollout`, one thread per CPU
-            core) on the host behind `jax.pure_callback` (physics/native.py; not
+            core) on the host behind a JAX host callback (physics/native.py; not
             differentiable)
 
 Another implementation is one more module with a class built from a `scene.Scene` that has

@@ -4,7 +4,7 @@ An implementation is built once per world from its `scene.Scene` (every object's
 MjModel) and simulates, per world, object row `row` from the initial state `qpos0` under the
 control sequence `ctrl` (the targets of the scene's servos, one row per step). It must be a
 pure JAX function of its traced arguments that the world may `jax.vmap` (any depth) and
-`jax.jit`: MJX runs in the trace itself, a native engine may run behind `jax.pure_callback`.
+`jax.jit`: MJX runs in the trace itself, C MuJoCo behind a host callback (physics/native.py).
 The scene's layout (`scene.Layout` geom ids, the QPOS_* / CTRL_* slices) is the interface's
 coordinate system whatever model the implementation simulates inside.
 """

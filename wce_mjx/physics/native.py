@@ -1,12 +1,13 @@
 """C MuJoCo inside the jitted world (`EnvConfig.impl = "native"`): each world's episode is
 `mj_step` on its object's own compiled MjModel (`scene.Scene.models`), in float64, run on the
-host through `jax.pure_callback`.
+host through a JAX host callback.
 
-One host call per batch: the callback's `vmap_method="broadcast_all"` hands it every world of
-a (nested) `jax.vmap` at once (leading axes = the mapped axes, outermost first), and
-`mujoco.rollout` simulates them on a persistent pool of one thread per CPU core (built on the
-first call, one per Physics). Each world starts from qpos0 (qvel, time, warmstart 0) under
-its control rows, exactly as `lab.native.grasp`'s `mj_step` loop does (bit-identical states:
+One host call per batch: the callback batches as `jax.pure_callback`'s
+`vmap_method="broadcast_all"` does, so a (nested) `jax.vmap` hands it every world at once
+(leading axes = the mapped axes, outermost first), and `mujoco.rollout` simulates them on a
+persistent pool of one thread per CPU core (built on the first call, one per Physics). Each
+world starts from qpos0 (qvel, time, warmstart 0) under its control rows, exactly as
+`lab.native.grasp`'s `mj_step` loop does (bit-identical states:
 tests/test_physics_native.py); outputs are cast to float32.
 
 Geom poses (`geoms`, for `GraspEnv.grasp_frames`) are `mj_kinematics` of the state each step
@@ -18,30 +19,81 @@ a full constraint arena): `mujoco.rollout` stops such a world at that step and r
 last state, so its final time falls short of N x dt; the world scores it 0 with
 info["nan"] = True. (An `mj_step` loop would instead go on from the reset state.)
 
+Why not `jax.pure_callback` itself: it `device_put`s its operands to the CPU before calling
+back, and XLA's CPU client copies a buffer over 100 KiB on its thread pool, which, with
+several CPU devices (`--xla_force_host_platform_device_count`), the devices waiting for the
+callback's result already hold: the program deadlocks (2-core CPU, 2 and 4 devices, any
+operand over 102,400 bytes, e.g. the controls of 20 worlds). `host_call` is
+pure_callback's own lowering (JAX's `emit_python_callback` with pure_callback's sharding
+rule) and batching rule (`ffi_batching_rule`, "broadcast_all") on a primitive of its own
+whose callback gets the operands as numpy arrays, with no copy. It uses JAX internals
+(jax._src, checked for jax 0.10.2) that a JAX upgrade may move: tests/test_physics_native.py
+and tests/test_multidevice.py exercise every path.
+
 Limits: not differentiable; the simulation runs on the host whatever the device (a
-GPU-resident batch is copied to the host and back every call), and under `jax.sharding`
-auto-partitioning the callback runs once, on the first device, with the whole batch
-gathered (XLA's maximal sharding for host callbacks: correct, no device parallelism).
-Host callbacks keep the program out of JAX's persistent compilation cache.
-EnvConfig.max_contact_points (MJX's) does not apply: validation asks for -1.
+GPU-resident batch is copied to the host and back every call); under `jax.sharding`
+auto-partitioning the callback runs once, on the first device, with the whole batch gathered
+(XLA's maximal sharding for host callbacks: correct, no device parallelism; the pool's
+threads are the parallelism). Host callbacks keep the program out of JAX's persistent
+compilation cache. EnvConfig.max_contact_points (MJX's) does not apply: validation asks for
+-1.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from jax._src import callback as jax_callback
+from jax._src import core, dispatch, ffi
+from jax._src.interpreters import batching, mlir
 from mujoco import rollout as mj_rollout
 
 from wce_mjx.physics.interface import Rollout
 from wce_mjx.scene import NQ, NU, NV, Scene
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+# ----------------------------------------------------------------------------- host call
+_host_p = core.Primitive("wce_native_host_call")
+_host_p.multiple_results = True
+dispatch.prim_requires_devices_during_lowering.add(_host_p)
+_host_p.def_impl(functools.partial(dispatch.apply_primitive, _host_p))
+_host_p.def_abstract_eval(lambda *avals, callback, result_avals, vmap_method: result_avals)
+batching.primitive_batchers[_host_p] = functools.partial(ffi.ffi_batching_rule, _host_p)
+
+
+def _host_lowering(ctx, *args, callback, result_avals, vmap_method):
+    del result_avals, vmap_method
+    sharding = jax_callback._callback_op_sharding(ctx.module_context.axis_context, None,
+                                                  ctx.avals_out)
+    out, _, _ = jax_callback.emit_python_callback(
+        ctx, callback, None, list(args), ctx.avals_in, ctx.avals_out, has_side_effect=False,
+        returns_token=False, sharding=sharding)
+    return out
+
+
+mlir.register_lowering(_host_p, _host_lowering, cacheable=False)
+
+
+def host_call(callback: Callable[..., tuple[np.ndarray, ...]],
+              result_shapes: tuple[jax.ShapeDtypeStruct, ...], *args: jax.Array
+              ) -> tuple[jax.Array, ...]:
+    """`jax.pure_callback(callback, result_shapes, *args, vmap_method="broadcast_all")`
+    whose callback gets numpy arrays that were never copied to a device (module docstring):
+    under vmap every argument gets the mapped axes in front, broadcast where unmapped, and
+    every result must have them too."""
+    avals = tuple(core.ShapedArray(r.shape, r.dtype) for r in result_shapes)
+    return tuple(_host_p.bind(*args, callback=callback, result_avals=avals,
+                              vmap_method="broadcast_all"))
+
 
 
 def cpu_threads() -> int:
@@ -53,8 +105,8 @@ def cpu_threads() -> int:
 
 
 class Native:
-    """The set's objects in C MuJoCo, multithreaded, behind `jax.pure_callback` (module
-    docstring). threads: the pool's size (default: the CPU cores)."""
+    """The set's objects in C MuJoCo, multithreaded, behind `host_call` (module docstring).
+    threads: the pool's size (default: the CPU cores)."""
 
     impl = "native"
 
@@ -141,9 +193,9 @@ class Native:
         if geoms:
             shapes += [jax.ShapeDtypeStruct((n + 1, len(geoms), 3), f32),
                        jax.ShapeDtypeStruct((n + 1, len(geoms), 3, 3), f32)]
-        out = jax.pure_callback(self._callback(tuple(geoms)), tuple(shapes),
-                                jnp.asarray(row, jnp.int32), jnp.asarray(qpos0, f32),
-                                jnp.asarray(ctrl, f32), vmap_method="broadcast_all")
+        out = host_call(self._callback(tuple(geoms)), tuple(shapes),
+                        jnp.asarray(row, jnp.int32), jnp.asarray(qpos0, f32),
+                        jnp.asarray(ctrl, f32))
         qpos, qvel, dropped = out[:3]
         xpos, xmat = out[3:] if geoms else (None, None)
         return Rollout(qpos=qpos, qvel=qvel, geom_xpos=xpos, geom_xmat=xmat, dropped=dropped,
