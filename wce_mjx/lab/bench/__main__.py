@@ -6,7 +6,7 @@
     python -m wce_mjx.lab.bench scaling         # 1, 2, 4, 8 devices (on a multi-GPU machine)
     python -m wce_mjx.lab.bench profile         # where a training chunk's device time goes
     python -m wce_mjx.lab.bench step            # where an MJX grasp episode's time goes
-    python -m wce_mjx.lab.bench agree           # impl warp / jax vs native MuJoCo outcomes
+    python -m wce_mjx.lab.bench agree           # impl warp / jax (/ native) vs C MuJoCo outcomes
     python -m wce_mjx.lab.bench world step --impls jax,warp   # both MJX implementations
     python -m wce_mjx.lab.bench --markdown      # only rebuild BENCHMARKS.md from saved JSON
 
@@ -47,8 +47,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="folder for the JSON results (default experiments/results/bench; "
                              "with --quick, experiments/results/bench-quick)")
     parser.add_argument("--impls", default="jax",
-                        help="MJX implementations (EnvConfig.impl) for the benchmarks that take "
-                             "them (world, step, agree), comma-separated: jax, warp")
+                        help="the world's implementations (EnvConfig.impl) for the benchmarks "
+                             "that take them (world, step, agree), comma-separated: jax, warp, "
+                             "native")
     parser.add_argument("--markdown", action="store_true",
                         help="only rebuild BENCHMARKS.md from the saved JSON")
     return cmd.run(_main, argv)

@@ -1,6 +1,8 @@
-"""The same physics on both MJX implementations: grasp outcomes of `impl="warp"` (MuJoCo Warp)
-and `impl="jax"` against native MuJoCo (`lab.native.grasp`, C `mj_step` on each object's
-own MjModel) at the same placements and the same open-loop controls.
+"""The same physics on every implementation: grasp outcomes of the world's `impl`s ("warp":
+MuJoCo Warp, "jax": MJX-JAX, "native": C MuJoCo behind the world's host callback), each
+through the jitted world (jit(vmap(env.grasp)) of `--batch` worlds), against plain C MuJoCo
+("mujoco": `lab.native.grasp`, an `mj_step` loop on each object's own MjModel) at the same
+placements and the same open-loop controls.
 
 Objects: the catalog and its novel companion (assets/novel.json: 26 objects, 2 of them
 meshes), in classes by shape (CLASSES). Per class, `grasps` random grasps: an object of the
@@ -11,14 +13,17 @@ a part of them lift it. Then every
 predefined grasp of every object at PLACEMENTS random placements (each should lift).
 
 Rows: class (or "predefined"), objects, grasps, success_<impl> (fraction of grasps that
-lifted), agree_<a>_<b> (fraction of grasps with the same outcome), lift_mae_<a>_<b> (m, mean
-absolute difference of the final lift), overflow (MuJoCo Warp worlds whose contact budget
-overflowed; they score 0), max_rows_per_world (the most constraint rows one world needed in
-one step: 4 per contact) and max_pool_per_world (the most contacts of a call in one step,
-over its worlds), wall_s per implementation.
+lifted), agree_<a>_<b> (fraction of grasps with the same outcome), lift_mae_<a>_<b> and
+lift_max_<a>_<b> (m, mean and largest absolute difference of the final lift), nan_<impl>
+(grasps the world scored as blown up or dropped), overflow (MuJoCo Warp worlds whose contact
+budget overflowed; they score 0), max_rows_per_world (the most constraint rows one world
+needed in one step: 4 per contact) and max_pool_per_world (the most contacts of a call in
+one step, over its worlds), wall_s per implementation. (Before impl "native" existed, the
+plain C MuJoCo columns were named "native": experiments/results/agree-cpu/.)
 
     python -m wce_mjx.lab.bench agree            # 1,000 grasps per class (meant for a GPU)
     python -m wce_mjx.lab.bench.agree --grasps 200 --out experiments/results/agree-cpu
+    python -m wce_mjx.lab.bench.agree --impls native,jax --batch 512 --out ...  # on a CPU
 """
 
 from __future__ import annotations
@@ -90,11 +95,12 @@ def _batch(env, bid, pose, grasp):
 
 def simulate(env: E.GraspEnv, states: E.State, actions: jax.Array, batch: int,
              compiled: Any = None) -> tuple[dict[str, np.ndarray], Any]:
-    """reward, lift (and overflow under impl="warp") of every grasp, through one compiled
-    jit(vmap(env.grasp)) of `batch` worlds (the last chunk padded with its first grasp)."""
+    """reward, lift, nan (and overflow under impl="warp") of every grasp, through one
+    compiled jit(vmap(env.grasp)) of `batch` worlds (the last chunk padded with its first
+    grasp)."""
     n = int(actions.shape[0])
-    out: dict[str, list[np.ndarray]] = {"reward": [], "lift": [], "overflow": [], "nefc": [],
-                                        "pool": []}
+    out: dict[str, list[np.ndarray]] = {"reward": [], "lift": [], "nan": [], "overflow": [],
+                                        "nefc": [], "pool": []}
     for lo in range(0, n, batch):
         idx = np.arange(lo, lo + batch)
         idx = np.where(idx < n, idx, lo)
@@ -106,6 +112,7 @@ def simulate(env: E.GraspEnv, states: E.State, actions: jax.Array, batch: int,
         keep = min(batch, n - lo)
         out["reward"].append(np.asarray(reward)[:keep])
         out["lift"].append(np.asarray(info["lift"])[:keep])
+        out["nan"].append(np.asarray(info["nan"])[:keep])
         out["overflow"].append(np.asarray(info.get("overflow", np.zeros(batch, bool)))[:keep])
         out["nefc"].append(np.asarray(info.get("nefc", np.zeros(batch, int)))[:keep])
         out["pool"].append(np.asarray(info.get("nacon", np.zeros(batch, int)))[:keep] / batch)
@@ -113,11 +120,12 @@ def simulate(env: E.GraspEnv, states: E.State, actions: jax.Array, batch: int,
 
 
 def native(env: E.GraspEnv, states: E.State, actions: jax.Array) -> dict[str, np.ndarray]:
-    """reward and lift of every grasp in C MuJoCo."""
+    """reward, lift and nan of every grasp in plain C MuJoCo (`lab.native.grasp`)."""
     res = [nat.grasp(env, E.State(block_id=states.block_id[k], pose=states.pose[k]),
                      np.asarray(actions[k])) for k in range(int(actions.shape[0]))]
     return {"reward": np.array([r for r, _ in res], np.float32),
-            "lift": np.array([i["lift"] for _, i in res], np.float32)}
+            "lift": np.array([i["lift"] for _, i in res], np.float32),
+            "nan": np.array([i["nan"] for _, i in res], bool)}
 
 
 def compare(name: str, objects: tuple[int, ...], res: dict[str, dict[str, np.ndarray]],
@@ -131,7 +139,11 @@ def compare(name: str, objects: tuple[int, ...], res: dict[str, dict[str, np.nda
     for i, a in enumerate(impls):
         for b in impls[i + 1:]:
             row[f"agree_{a}_{b}"] = float(np.mean(res[a]["reward"] == res[b]["reward"]))
-            row[f"lift_mae_{a}_{b}"] = float(np.mean(np.abs(res[a]["lift"] - res[b]["lift"])))
+            dlift = np.abs(res[a]["lift"] - res[b]["lift"])
+            row[f"lift_mae_{a}_{b}"] = float(np.mean(dlift))
+            row[f"lift_max_{a}_{b}"] = float(np.max(dlift))
+    for k in impls:
+        row[f"nan_{k}"] = int(np.sum(res[k]["nan"]))
     if "warp" in res:
         row["overflow"] = int(np.sum(res["warp"]["overflow"]))
         row["max_rows_per_world"] = int(np.max(res["warp"]["nefc"]))
@@ -144,7 +156,7 @@ def measure(grasps: int, impls: tuple[str, ...] = ("warp", "jax"), batch: int = 
             seed: int = 0, out: Path = DEFAULT_OUT, classes: tuple[str, ...] = tuple(CLASSES),
             placements: int = PLACEMENTS) -> list[dict[str, Any]]:
     """Rows per class and for the predefined grasps, recorded to `<out>/agree.json` as each
-    is done. impls: the MJX implementations beside native MuJoCo."""
+    is done. impls: the world's implementations (EnvConfig.impl) beside plain C MuJoCo."""
     envs = {k: E.GraspEnv(EnvConfig(objects=OBJECTS, impl=k)) for k in impls}
     ref = envs[impls[0]]
     compiled: dict[str, Any] = {k: None for k in impls}
@@ -158,8 +170,8 @@ def measure(grasps: int, impls: tuple[str, ...] = ("warp", "jax"), batch: int = 
             states, actions = random_grasps(ref, ids, grasps, seed + k)
         res, wall = {}, {}
         t = time.perf_counter()
-        res["native"] = native(ref, states, actions)
-        wall["native"] = time.perf_counter() - t
+        res["mujoco"] = native(ref, states, actions)
+        wall["mujoco"] = time.perf_counter() - t
         for impl in impls:
             t = time.perf_counter()
             res[impl], compiled[impl] = simulate(envs[impl], states, actions, batch,
@@ -169,7 +181,9 @@ def measure(grasps: int, impls: tuple[str, ...] = ("warp", "jax"), batch: int = 
         r = rows[-1]
         print(f"{name}: {r['grasps']} grasps, " + ", ".join(
             f"{key} {v:.4f}" for key, v in r.items()
-            if key.startswith(("success_", "agree_"))) + f", wall {r['wall_s']}", flush=True)
+            if key.startswith(("success_", "agree_"))) + ", " + ", ".join(
+            f"{key} {v:.2e}" for key, v in r.items() if key.startswith("lift_max_"))
+            + f", wall {r['wall_s']}", flush=True)
         record("agree", rows, out)
     return rows
 
@@ -186,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p = cmd.parser
     p.add_argument("--grasps", type=int, default=GRASPS, help="random grasps per class")
-    p.add_argument("--impls", default="warp,jax", help="MJX implementations beside native")
+    p.add_argument("--impls", default="warp,jax",
+                   help="the world's implementations (EnvConfig.impl: warp, jax, native) "
+                        "beside plain C MuJoCo")
     p.add_argument("--batch", type=int, default=64, help="worlds per compiled call")
     p.add_argument("--placements", type=int, default=PLACEMENTS,
                    help="placements of every predefined grasp")
