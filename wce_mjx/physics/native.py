@@ -95,7 +95,6 @@ def host_call(callback: Callable[..., tuple[np.ndarray, ...]],
                               vmap_method="broadcast_all"))
 
 
-
 def cpu_threads() -> int:
     """CPU cores this process may run on (its affinity mask), at least 1."""
     try:

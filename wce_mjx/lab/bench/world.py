@@ -1,4 +1,5 @@
-"""Grasp episodes per second: the MJX batch (jit(vmap(env.grasp))) vs native MuJoCo.
+"""Grasp episodes per second: the world's batch (jit(vmap(env.grasp)), i.e. batch_grasp) on
+each implementation vs native MuJoCo's own `mujoco.rollout`.
 
 Native: `mujoco.rollout.rollout` on all CPU threads, the same model (block 3, I3, the
 representative block: MJX always simulates 6 cube geoms, so its cost does not depend on the
@@ -8,20 +9,26 @@ moved with the block), so every episode closes on and lifts the block. One more 
 ("mixed") runs random predefined grasps of all 18 blocks through the same compiled executable
 (no recompile; its compile_s reads 0).
 
-Timing: compile (lower + compile) is reported separately; throughput is the median of REPS
-steady-state calls after a warm-up, each ended by block_until_ready.
-`impls` picks the MJX implementations (EnvConfig.impl; `--impls jax,warp` on the bench
-command line): their rows are impl "mjx" (JAX) and "mjx-warp" (MuJoCo Warp), each against
-the same native row.
+Timing: compile (lower + compile) is reported separately; throughput is the median of `reps`
+(REPS) steady-state calls after a warm-up, each ended by block_until_ready.
+`impls` picks the world's implementations (EnvConfig.impl; `--impls jax,warp,native` on the
+bench command line): their rows are impl "mjx" (JAX), "mjx-warp" (MuJoCo Warp) and
+"native-world" (C MuJoCo behind the world's host callback, physics/native.py), each against
+the same native row ("mujoco.rollout": the rollout alone, no JAX).
 
 Rows: impl, batch, episodes_per_s, steps_per_s, compile_s, block, plus success (fraction of
-episodes scored 1), nstep, threads (native) and speedup (MJX over the native row).
+episodes scored 1), nstep, threads (native), reps and speedup (the row over the native row).
+
+    python -m wce_mjx.lab.bench world --quick --impls jax,native
+    python -m wce_mjx.lab.bench.world --impls jax,native --sizes 16,64,256 --reps 5 --out DIR
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -31,15 +38,15 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from wce_mjx import blocks
+from wce_mjx import blocks, cli
 from wce_mjx import env as E
-from wce_mjx.config import EnvConfig
+from wce_mjx.config import ConfigError, EnvConfig
 from wce_mjx.lab import native as nat
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
 
 BLOCK = 3  # I3
 REPS = 3
-LABEL = {"jax": "mjx", "warp": "mjx-warp"}  # row impl per EnvConfig.impl
+LABEL = {"jax": "mjx", "warp": "mjx-warp", "native": "native-world"}  # row impl per impl
 
 
 def _i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
@@ -72,9 +79,11 @@ def _time(fn, reps: int = REPS) -> float:
     return statistics.median(ts)
 
 
-def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None) -> dict:
-    """One MJX row; `compiled` (from an earlier row of the same batch size) skips the compile
-    (compile_s is then reported as 0: the same executable serves every block mix)."""
+def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None,
+              reps: int = REPS) -> dict:
+    """One row of the world's batch on env.config.impl; `compiled` (from an earlier row of the
+    same batch size) skips the compile (compile_s is then reported as 0: the same executable
+    serves every block mix)."""
     states, actions = (_mixed_batch if mixed else _i3_batch)(env, n)
     compile_s = 0.0
     if compiled is None:
@@ -82,15 +91,16 @@ def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None) -> di
         compiled = jax.jit(jax.vmap(env.grasp)).lower(states, actions).compile()
         compile_s = time.perf_counter() - t
     reward, _ = jax.block_until_ready(compiled(states, actions))  # warm-up
-    dt = _time(lambda: jax.block_until_ready(compiled(states, actions)))
+    dt = _time(lambda: jax.block_until_ready(compiled(states, actions)), reps)
     row = dict(impl=LABEL[env.config.impl], batch=n, episodes_per_s=n / dt,
                steps_per_s=n * env.n_steps / dt,
                compile_s=compile_s, block="mixed" if mixed else f"{BLOCK} I3",
-               success=float(np.mean(np.asarray(reward))), nstep=env.n_steps)
+               success=float(np.mean(np.asarray(reward))), nstep=env.n_steps, reps=reps)
     return row, compiled
 
 
-def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
+def bench_native(env: E.GraspEnv, n: int, threads: int | None = None,
+                 reps: int = REPS) -> dict:
     threads = threads or os.cpu_count() or 1
     states, actions = _i3_batch(env, n)
     m = env.scene.model(BLOCK)
@@ -113,38 +123,69 @@ def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
     t = time.perf_counter()
     state, _ = go()  # warm-up (also creates the thread pool)
     first = time.perf_counter() - t
-    dt = _time(go)
+    dt = _time(go, reps)
     # block COM z (qpos[2]) is state[..., 1 + 2]: FULLPHYSICS starts with time
     z = state[:, -1, 1 + 2]
     com_h = float(blocks.tables().com_height[BLOCK - 1])
     success = float(np.mean(z - com_h >= env.config.success_rise))
     return dict(impl="mujoco.rollout", batch=n, episodes_per_s=n / dt,
                 steps_per_s=n * env.n_steps / dt, compile_s=0.0, block=f"{BLOCK} I3",
-                success=success, nstep=env.n_steps, threads=threads, first_call_s=first)
+                success=success, nstep=env.n_steps, threads=threads, first_call_s=first,
+                reps=reps)
 
 
-def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",)
-        ) -> list[dict]:
-    """Measure and record `world.json`. quick: small batches (CPU smoke test, ~1 minute)."""
+def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",),
+        sizes: tuple[int, ...] | None = None, native_n: int | None = None,
+        reps: int = REPS) -> list[dict]:
+    """Measure and record `world.json`. quick: small batches (CPU smoke test, ~1 minute);
+    sizes / native_n: the world's batch sizes and the native row's (None: quick's or the
+    full run's)."""
     envs = {k: E.GraspEnv(EnvConfig(impl=k)) for k in impls}  # a missing extra: before timing
-    sizes = (16, 64) if quick else (1024, 4096, 16384)
-    native_n = 64 if quick else 4096
-    rows = [bench_native(envs[impls[0]], native_n)]
+    sizes = sizes or ((16, 64) if quick else (1024, 4096, 16384))
+    native_n = native_n or (64 if quick else 4096)
+    rows = [bench_native(envs[impls[0]], native_n, reps=reps)]
     native = rows[0]["episodes_per_s"]
     print(f"native rollout x{rows[0]['threads']} threads: {native:,.0f} episodes/s", flush=True)
     for env in envs.values():
         compiled = None
         for n in sizes:
-            r, compiled = bench_mjx(env, n)
+            r, compiled = bench_mjx(env, n, reps=reps)
             r["speedup"] = r["episodes_per_s"] / native
             rows.append(r)
             print(f"{r['impl']} batch {n}: {r['episodes_per_s']:,.0f} episodes/s "
                   f"(compile {r['compile_s']:.1f} s, x{r['speedup']:.2f} native)", flush=True)
             record("world", rows, out)  # keep what is measured if the machine goes away
-        r, _ = bench_mjx(env, sizes[-1], mixed=True, compiled=compiled)
+        r, _ = bench_mjx(env, sizes[-1], mixed=True, compiled=compiled, reps=reps)
         r["speedup"] = r["episodes_per_s"] / native
         rows.append(r)
         print(f"{r['impl']} mixed batch {sizes[-1]}: {r['episodes_per_s']:,.0f} episodes/s",
               flush=True)
         record("world", rows, out)
     return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    cmd = cli.Command(prog="python -m wce_mjx.lab.bench.world", description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cmd.parser
+    p.add_argument("--impls", default="jax", help="EnvConfig.impl values, comma-separated")
+    p.add_argument("--sizes", default="16,64", help="the world's batch sizes, comma-separated")
+    p.add_argument("--native-n", type=int, default=64, help="episodes of the native row")
+    p.add_argument("--reps", type=int, default=REPS, help="timed calls per row (median)")
+    p.add_argument("--out", default=str(DEFAULT_OUT))
+
+    def body(a: argparse.Namespace) -> int:
+        impls = tuple(x for x in a.impls.split(",") if x)
+        for k in impls:
+            EnvConfig(impl=k).validate()  # a missing extra, before compiling
+        sizes = tuple(int(x) for x in a.sizes.split(",") if x)
+        if not sizes or min(sizes) < 1 or a.native_n < 1 or a.reps < 1:
+            raise ConfigError("--sizes, --native-n, --reps: must be >= 1")
+        run(False, Path(a.out), impls, sizes, a.native_n, a.reps)
+        return 0
+
+    return cmd.run(body, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
