@@ -55,10 +55,11 @@ def test_impl_native_is_validated():
     assert EnvConfig().impl == "jax"
 
 
-def test_batch_grasp_equals_c_mujoco(env):
+def test_batch_grasp_equals_c_mujoco(env, tmp_path, monkeypatch):
     """test_env's 64 worlds (every predefined grasp, I3 cases, a NaN action, a NaN pose,
     clipped ids) through batch_grasp: rewards identical to lab.native's mj_step loop, lifts to
     float32 rounding; the NaN worlds score 0 with nan set, and leave the others alone."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning (the NaN pose) to MUJOCO_LOG.TXT
     cases = _build_cases()
     states, actions = _states(cases)
     reward, info = jax.block_until_ready(E.batch_grasp(env, states, actions))
@@ -187,9 +188,10 @@ def test_grasp_task_steps_under_scan_and_seed_vmap(env):
                 assert float(rewards[s, t, w]) == r
 
 
-def test_a_world_mujoco_stops_is_dropped(novel):
-    """A state MuJoCo warns about (here a NaN velocity) is reset and stopped by
+def test_a_world_mujoco_stops_is_dropped(novel, tmp_path, monkeypatch):
+    """A state MuJoCo warns about (here a NaN position) is reset and stopped by
     mujoco.rollout: flagged dropped, the other worlds of the call untouched."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT
     ph = novel.physics
     states, actions = agree.random_grasps(novel, (1, 25), 3, seed=2)
     rows, qpos0, ctrl, _ = jax.vmap(novel._episode)(states, actions)
