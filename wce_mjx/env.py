@@ -2,9 +2,10 @@
 
 The scene (table, object, gripper, contact settings) is scene.xml, built per object by
 scene.py; the physics runs on the implementation `EnvConfig.impl` names (physics/: "jax" =
-MJX's JAX implementation, "warp" = MuJoCo Warp), chosen once when the world is built. One
-compiled program serves every object of the set (`EnvConfig.objects`; "" = the paper's 18
-blocks): the object is a traced table row, whatever the implementation.
+MJX's JAX implementation, "warp" = MuJoCo Warp, "native" = C MuJoCo through a host
+callback), chosen once when the world is built. One compiled program serves every object of
+the set (`EnvConfig.objects`; "" = the paper's 18 blocks): the object is a traced table row,
+whatever the implementation.
 
 Episode (`GraspEnv.grasp`), all simulated, nothing teleported
     The gripper starts open at the grasp (x, y, yaw) with its fingertips Z_CLEAR = 1 cm above
