@@ -1,4 +1,4 @@
-"""`EnvConfig.impl = "native"` (physics/native.py): C MuJoCo behind `jax.pure_callback` is
+"""`EnvConfig.impl = "native"` (physics/native.py): C MuJoCo behind its host callback is
 the same simulation as lab.native's `mj_step` loop (bit-identical states), under jit, vmap,
 nested vmap, lax.scan and grasp_frames; one host call per batch; bad worlds score 0.
 
