@@ -1,6 +1,8 @@
 """Network shapes and parameter counts; the critics' grasp-aligned views."""
 
+import json
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -242,3 +244,66 @@ def test_spatial_actor_reads_out_where_its_features_are():
     assert nets.actor(actor, obs).shape == (5, 3)
     with pytest.raises(ValueError, match="need"):
         make_networks(cfg, (32, 32, 4), 3)  # no env: it cannot place its keypoints
+
+
+
+ENV32 = EnvConfig(camera=CameraConfig(image_size=32))
+SMALL = dict(channels=(4, 4), kernels=(5, 3), hidden=(8, 6), fmap_strides=(1, 2), crop_px=12,
+             patch_px=5)
+# every actor and critic, each stride setting, bfloat16 / xla, vector observations, the default
+INIT_CASES = {"default": None, "vector": None,
+              "paper/paper": dict(stride=1, actor_strides=(2, 1), compute_dtype="bfloat16",
+                                  conv_grad="xla"),
+              "paper/coord": dict(actor="coord"),
+              "glimpse/coord": dict(critic="glimpse", actor="coord", actor_strides=(1, 2)),
+              "fmap/spatial": dict(critic="fmap", actor="spatial")}
+INIT_REFERENCE = Path(__file__).parent / "data" / "init_params.json"
+
+
+def init_summary(name: str) -> dict[str, list]:
+    """{"actor"/"critic": [[path, shape, dtype, sum, sum of squares, projection], ...]} of
+    `nets.init(PRNGKey(7))` for INIT_CASES[name]; the projection is the leaf's dot product
+    with fixed normal weights, so a change of any value (or of their order) shows."""
+    if name == "vector":
+        nets = make_networks(NetworkConfig(critic="paper", hidden=(8, 6)), (3,), 1, "value")
+    elif name == "default":
+        nets = make_networks(NetworkConfig(), (32, 32, 4), 3, env=ENV32)
+    else:
+        cfg = NetworkConfig(**{**SMALL, "critic": "paper", **INIT_CASES[name]})
+        nets = make_networks(cfg, (32, 32, 4), 3, env=ENV32)
+    out = {}
+    for which, tree in zip(("actor", "critic"), jax.jit(nets.init)(jax.random.PRNGKey(7)),
+                           strict=True):
+        rows = []
+        for path, x in jax.tree_util.tree_leaves_with_path(tree):
+            dtype, x = str(np.asarray(x).dtype), np.asarray(x, np.float64)
+            w = np.random.default_rng(x.size).standard_normal(x.size)
+            rows.append([jax.tree_util.keystr(path), list(x.shape), dtype, float(x.sum()),
+                         float((x ** 2).sum()), float(x.ravel() @ w)])
+        out[which] = rows
+    return out
+
+
+@pytest.mark.parametrize("name", list(INIT_CASES))
+def test_initial_parameters_are_the_recorded_ones(name):
+    """Same key, same parameters as recorded at 231fb97 (before the networks came from a
+    registry; `python tests/test_networks.py` rewrites the record): leaf names, shapes and
+    dtypes exactly (saved runs load by them), values to float rounding (compile flags may
+    change the last bits)."""
+    want = json.loads(INIT_REFERENCE.read_text())[name]
+    got = init_summary(name)
+    for which in ("actor", "critic"):
+        assert [r[:3] for r in got[which]] == [r[:3] for r in want[which]], which
+        np.testing.assert_allclose(np.array([r[3:] for r in got[which]]),
+                                   np.array([r[3:] for r in want[which]]), rtol=1e-5,
+                                   atol=1e-5, err_msg=which)
+
+
+if __name__ == "__main__":
+    INIT_REFERENCE.parent.mkdir(exist_ok=True)
+    cases = {n: init_summary(n) for n in INIT_CASES}
+    INIT_REFERENCE.write_text("{\n" + ",\n".join(  # one leaf a line
+        f"{json.dumps(n)}: {{" + ", ".join(
+            f"{json.dumps(w)}: [\n  " + ",\n  ".join(json.dumps(r) for r in rows) + "]"
+            for w, rows in c.items()) + "}" for n, c in cases.items()) + "\n}\n")
+    print(f"wrote {INIT_REFERENCE}")
