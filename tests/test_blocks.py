@@ -1,4 +1,5 @@
-"""The block catalog: 18 blocks, meshes, mass properties, tables, grasp geometry.
+"""The paper's block catalog (`blocks.paper()`): 18 blocks, meshes, mass properties, tables,
+grasp geometry.
 
 (That every predefined grasp lifts its block in simulation is checked in test_env.py, inside
 its one batched MJX call.)
@@ -8,6 +9,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 
 import mujoco
 import numpy as np
@@ -17,16 +21,39 @@ from wce_mjx import blocks
 
 OPENING = 0.085  # m, the gripper's opening
 FINGER_W_HALF, FINGER_T_HALF = 0.012, 0.005  # as env.py (kept independent here)
+PAPER = blocks.paper()
+
+
+def test_importing_the_package_reads_no_object_set():
+    """The catalog is read on first use (`blocks.paper()`), not when a module is imported."""
+    code = ("import importlib, pkgutil, wce_mjx\n"
+            "from wce_mjx import blocks\n"
+            "for m in pkgutil.walk_packages(wce_mjx.__path__, 'wce_mjx.'):\n"
+            "    importlib.import_module(m.name)\n"
+            "print(blocks._load_resolved.cache_info().misses)\n"
+            "blocks.paper()\n"
+            "print(blocks._load_resolved.cache_info().misses)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert out.stdout.split() == ["0", "1"], out.stderr
+
+
+def test_paper_is_the_catalog_file_and_checks_it(monkeypatch):
+    assert blocks.paper() is blocks.load(blocks.ASSET) is blocks.load("")
+    monkeypatch.setattr(blocks, "ASSET", blocks.ASSET.parent / "novel.json")  # 18 + novel
+    with pytest.raises(ValueError, match="ids 1..18"):
+        blocks.paper()
 
 
 def test_catalog_counts_and_split():
-    cat = blocks.catalog()
-    assert len(cat) == blocks.NUM_BLOCKS == 18
-    assert [b.id for b in cat] == list(range(1, 19))
+    cat = PAPER.blocks
+    assert len(cat) == 18 and PAPER.path == blocks.ASSET
+    assert [b.id for b in cat] == list(range(1, 19)) and PAPER.ids == tuple(range(1, 19))
     assert all(1 <= b.n_cubes <= blocks.MAX_CUBES for b in cat)
-    assert len(blocks.TRAIN_IDS) == 7 and len(blocks.TEST_IDS) == 11
-    assert set(blocks.TRAIN_IDS) | set(blocks.TEST_IDS) == set(range(1, 19))
-    assert blocks.TRAIN_IDS == (2, 3, 5, 7, 9, 13, 18)
+    assert len(PAPER.train_ids) == 7 and len(PAPER.test_ids) == 11 and not PAPER.novel_ids
+    assert set(PAPER.train_ids) | set(PAPER.test_ids) == set(range(1, 19))
+    assert PAPER.train_ids == (2, 3, 5, 7, 9, 13, 18)
+    assert PAPER.splits == ("train", "test") and PAPER.density == 1000.0
     assert {b.n_cubes for b in cat} == {1, 2, 3, 4, 5, 6}
     # cells are distinct and face-connected
     for b in cat:
@@ -50,27 +77,27 @@ def test_catalog_counts_and_split():
 def test_json_is_the_source():
     data = json.loads(blocks.ASSET.read_text())
     assert len(data["blocks"]) == 18
-    for e, b in zip(data["blocks"], blocks.catalog(), strict=True):
+    for e, b in zip(data["blocks"], PAPER.blocks, strict=True):
         assert e["name"] == b.name and e["split"] == b.split
         assert [tuple(c) for c in e["cells"]] == list(b.cells)
         assert len(e["grasps"]) == len(b.grasps)
 
 
 def test_block_lookup_rejects_bad_ids():
-    assert blocks.block(18).name == "I3x2"
+    assert PAPER.block(18).name == "I3x2" and PAPER.index(18) == 17
     for bad in (0, 19, -1, 2.0, True, "3", None):
         with pytest.raises(ValueError, match="block_id"):
-            blocks.block(bad)
+            PAPER.block(bad)
 
 
-@pytest.mark.parametrize("b", blocks.catalog(), ids=lambda b: b.name)
+@pytest.mark.parametrize("b", PAPER.blocks, ids=lambda b: b.name)
 def test_mesh_watertight_and_mass_properties(b):
     mesh = b.mesh()
     assert mesh.is_watertight and mesh.is_winding_consistent
     assert mesh.euler_number == 2  # a polycube is a topological sphere
     np.testing.assert_allclose(mesh.volume, b.n_cubes * blocks.CUBE ** 3, rtol=1e-9)
     # independent check: sum of solid cubes with the parallel-axis theorem
-    rho = blocks.density()
+    rho = PAPER.density
     m_cube = rho * blocks.CUBE ** 3
     np.testing.assert_allclose(b.mass, b.n_cubes * m_cube, rtol=1e-9)
     c = (np.asarray(b.cells, float) + 0.5) * blocks.CUBE
@@ -95,11 +122,11 @@ def test_mesh_watertight_and_mass_properties(b):
 
 
 def test_tables_match_blocks():
-    t = blocks.tables()
+    t = PAPER.tables
     assert t.cube_pos.shape == (18, 6, 3) and t.cube_pos.dtype == np.float32
     assert t.cube_half.shape == (18, 6, 3) and t.cube_valid.shape == (18, 6)
     assert t.mass.shape == (18,) and t.inertia.shape == (18, 3) and t.iquat.shape == (18, 4)
-    for i, b in enumerate(blocks.catalog()):
+    for i, b in enumerate(PAPER.blocks):
         n = b.n_cubes
         assert t.cube_valid[i].sum() == n and t.cube_valid[i, :n].all()
         np.testing.assert_allclose(t.cube_pos[i, :n], b.cube_centres, atol=1e-7)
@@ -135,7 +162,7 @@ def _overlap(a, b, eps=1e-9):
     return True
 
 
-@pytest.mark.parametrize("b", blocks.catalog(), ids=lambda b: b.name)
+@pytest.mark.parametrize("b", PAPER.blocks, ids=lambda b: b.name)
 def test_grasps_fit_the_open_gripper(b):
     """Seen from above, the open fingers clear every cube (so they can descend) and the jaw
     line crosses the block within the opening (so closing meets the block)."""
@@ -157,7 +184,7 @@ def test_grasps_fit_the_open_gripper(b):
 
 
 def test_all_grasps_flat():
-    ids, g = blocks.all_grasps()
-    assert ids.shape == (sum(len(b.grasps) for b in blocks.catalog()),)
+    ids, g = PAPER.all_grasps()
+    assert ids.shape == (sum(len(b.grasps) for b in PAPER.blocks),)
     assert g.shape == (ids.shape[0], 3) and g.dtype == np.float32
     assert set(ids.tolist()) == set(range(1, 19))

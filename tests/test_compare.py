@@ -15,8 +15,9 @@ from wce_mjx.lab import compare
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 4  # per block
-IDS = np.repeat(np.arange(1, blocks.NUM_BLOCKS + 1), EPISODES)
-TEST = stats.split_mask(IDS, "test")
+PAPER = blocks.paper()
+IDS = np.repeat(PAPER.ids, EPISODES)
+TEST = stats.split_mask(IDS, "test", PAPER)
 
 
 def rewards(seeds: int = 2, seed: int = 0, **fixed: np.ndarray) -> dict[str, np.ndarray]:
@@ -55,7 +56,7 @@ def make_run(path: Path, r: dict[str, np.ndarray], lines: list[dict] | None = No
     seeds = next(v for k, v in r.items() if not k.startswith("_")).shape[0]
     meta = {"run": path.name, "episodes": cfg.episodes, "seeds": seeds, "trained": {},
             "eval_config": cli.to_dict(cfg)}
-    summary = stats.summarise(r)
+    summary = stats.summarise(r, PAPER)
     report.write_results(path, "table1", summary, meta, "", r)
     lines = lines if lines is not None else metrics_lines(seeds, 40, 10, 2.0)
     (path / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
@@ -87,7 +88,7 @@ def test_identical_runs_pair_to_zero(tmp_path):
     assert t["diff_ci95"] == [0.0, 0.0]
     assert "DDPG-WCE" not in m["paired"]["test"]["off"]  # the reference against itself
     # the reference's own DDPG against its WCE agrees with evaluate's table
-    s = stats.summarise(r)["splits"]["test"]["DDPG"]["paired_vs_DDPG-WCE"]
+    s = stats.summarise(r, PAPER)["splits"]["test"]["DDPG"]["paired_vs_DDPG-WCE"]
     d = m["paired"]["test"]["off"]["DDPG"]
     assert (d["run_only"], d["ref_only"], d["p_value"]) == (s["a_only"], s["b_only"], s["p_value"])
     assert m["runs"]["explore"]["search_in_training"] == "explore"

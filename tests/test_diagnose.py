@@ -20,8 +20,8 @@ def test_report_of_a_run(finished_run, tmp_path):
     assert 0.0 <= seed["actor_saturated"] <= 1.0
     assert len(seed["actor_mean_action"]) == 3
     assert 0.0 <= seed["q_uniform_mean"] <= seed["q_uniform_max"] <= 1.0
-    assert rep["meta"]["states"] == len(blocks.TRAIN_IDS)
-    assert set(rep["random_grasps"]) == {str(b.id) for b in blocks.catalog()}
+    assert rep["meta"]["states"] == len(blocks.paper().train_ids)  # the run's set: the paper's
+    assert set(rep["random_grasps"]) == {str(i) for i in blocks.paper().ids}
     assert all(v in (0.0, 0.5, 1.0) for v in rep["random_grasps"].values())  # 2 grasps each
     (cr,) = rep["critic_ranking"]
     assert 0.0 <= cr["q_mean"] <= 1.0 and 0 <= cr["successes"] <= 16
@@ -36,7 +36,7 @@ def test_saturated_actor_and_distances(finished_run):
     """A scaled-up actor is reported saturated in every state; the distances are those of
     the actions themselves."""
     env, nets, params, _ = evaluate.load(str(finished_run))
-    ep = evaluator.make_episodes(env, EvalConfig(episodes=1), blocks.TRAIN_IDS)
+    ep = evaluator.make_episodes(env, EvalConfig(episodes=1), env.objects.train_ids)
     pick = lambda t: jax.tree_util.tree_map(lambda x: 1e4 * x[0], t)  # noqa: E731
     r = diagnose.networks_report(nets, pick(params["actor"]),
                                  jax.tree_util.tree_map(lambda x: x[0], params["critic"]),

@@ -48,7 +48,7 @@ def _build_cases():
     """Every world of the batch: (tag, block_id, pose f32[3], action f32[3])."""
     rng = np.random.default_rng(1234)
     cases = []
-    gid, gs = blocks.all_grasps()
+    gid, gs = blocks.paper().all_grasps()
     for k in range(len(gid)):  # every predefined grasp, block at a random pose
         p = _pose_for_grasp(rng, gs[k])
         cases.append((f"predef{k}", int(gid[k]), p, _action(gs[k], p)))
@@ -105,7 +105,7 @@ def batch(env):
 
 
 def test_every_predefined_grasp_lifts_its_block(batch):
-    gid, gs = blocks.all_grasps()
+    gid, gs = blocks.paper().all_grasps()
     failed = []
     for k in range(len(gid)):
         r, info = batch["out"][f"predef{k}"]
@@ -249,7 +249,7 @@ def test_reset_distribution(env):
 
 
 def test_boxes_rest_on_table(env):
-    for b in blocks.catalog():
+    for b in blocks.paper().blocks:
         st = env.reset(jax.random.PRNGKey(b.id), b.id)
         pos, mat, half, valid = env.boxes(st)
         pos, half, valid = np.asarray(pos), np.asarray(half), np.asarray(valid)
@@ -327,7 +327,7 @@ def test_native_model_layout(env):
     assert m.nmat >= 1
     assert all(m.geom_group[g] == E.GRIPPER_GROUP for g in E.GRIPPER_GEOMS)
     assert all(m.geom_group[g] != E.GRIPPER_GROUP for g in E.CUBE_GEOMS)
-    b = blocks.block(18)
+    b = blocks.paper().block(18)
     np.testing.assert_allclose(m.body_mass[1], b.mass)
     np.testing.assert_allclose(m.geom_pos[list(E.CUBE_GEOMS)], b.cube_centres, atol=1e-9)
     # collision pairs: cubes-table and fingers-cubes only (as MJX enumerates them)

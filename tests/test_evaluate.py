@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from wce_mjx import ablate, evaluate, evaluator, figures, report, stats
+from wce_mjx import ablate, blocks, evaluate, evaluator, figures, report, stats
 from wce_mjx.config import ConfigError, EvalConfig, SearchConfig
 
 
@@ -38,15 +38,13 @@ def test_search_configs_of_approaches():
 
 
 def test_summarise_pairs_and_splits():
-    from wce_mjx import blocks
-
     ids = np.repeat(np.arange(1, 19), 4)
     rng = np.random.default_rng(0)
     r = {"_block_ids": ids, "DDPG": rng.integers(0, 2, (2, 72)).astype(float),
          "DDPG-WCE": rng.integers(0, 2, (2, 72)).astype(float)}
-    s = stats.summarise(r)
+    s = stats.summarise(r, blocks.paper())
     tr = s["splits"]["train"]["DDPG"]
-    m = np.isin(ids, blocks.TRAIN_IDS)
+    m = np.isin(ids, blocks.paper().train_ids)
     assert tr["episodes_per_seed"] == 7 * 4
     assert tr["rate"] == pytest.approx(r["DDPG"][:, m].mean())
     assert tr["per_seed"] == pytest.approx(list(r["DDPG"][:, m].mean(1)))
@@ -59,9 +57,9 @@ def test_sl_with_fewer_seeds_is_paired_over_its_seeds():
     rng = np.random.default_rng(1)
     r = {"_block_ids": ids, "SL": rng.integers(0, 2, (1, 72)).astype(float),
          "DDPG-WCE": rng.integers(0, 2, (3, 72)).astype(float)}
-    s = stats.summarise(r)
+    s = stats.summarise(r, blocks.paper())
     te = s["splits"]["test"]
-    m = stats.split_mask(ids, "test")
+    m = stats.split_mask(ids, "test", blocks.paper())
     assert te["SL"]["seeds"] == 1 and te["DDPG-WCE"]["seeds"] == 3
     assert te["SL"]["paired_vs_DDPG-WCE"] == stats.mcnemar_exact(r["SL"][:, m],
                                                                     r["DDPG-WCE"][:1, m])
@@ -82,7 +80,8 @@ def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     outcomes = report.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
     assert set(outcomes) == set(evaluate.APPROACHES) | {"_block_ids"}
     assert outcomes["DDPG"].shape == (data["meta"]["seeds"], 18)
-    assert stats.summarise(outcomes)["splits"]["test"]["DDPG"]["rate"] == pytest.approx(
+    again = stats.summarise(outcomes, blocks.paper())
+    assert again["splits"]["test"]["DDPG"]["rate"] == pytest.approx(
         data["splits"]["test"]["DDPG"]["rate"])
     assert ablate.main(args) == 0
     for f in ("ablation.json", "ablation.md", "ablation_per_block.csv",

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from wce_mjx import blocks, evaluator, sl
+from wce_mjx import evaluator, sl
 from wce_mjx.config import CameraConfig, EnvConfig, EvalConfig
 from wce_mjx.env import GraspEnv
 from wce_mjx.lab import labels
@@ -17,8 +17,8 @@ def env():
 def test_summaries_of_fabricated_outcomes(env):
     _, valid = sl.grasp_table(env.objects)
     g = valid.shape[1]
-    ids = np.repeat(np.arange(1, blocks.NUM_BLOCKS + 1), 2)
-    used = valid[ids - 1].copy()
+    ids = np.repeat(np.asarray(env.objects.ids), 2)
+    used = valid[[env.objects.index(int(i)) for i in ids]].copy()
     success = np.zeros((len(ids), g))
     success[0, 0] = 1.0  # the cube (block 1): label 0 succeeds at its first placement only
     out = {r["block"]: r for r in labels.summarise(env, ids, success, used)}

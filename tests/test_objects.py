@@ -51,14 +51,15 @@ def custom_env(custom_set) -> E.GraspEnv:
 def test_sets_load_with_their_splits_and_parts(custom_env):
     objs = custom_env.objects
     assert objs.ids[:18] == tuple(range(1, 19))  # the included catalog first, unchanged
-    assert objs.train_ids == blocks.TRAIN_IDS and objs.test_ids == blocks.TEST_IDS
+    paper = blocks.paper()
+    assert objs.train_ids == paper.train_ids and objs.test_ids == paper.test_ids
     assert objs.novel_ids == (*range(19, 27), 40, 41)
     assert objs.max_cubes == 7
     assert len(objs.block(25).parts) == 1  # the cylinder is convex: one part
     assert len(objs.block(41).parts) == 2  # the L mesh is not: CoACD's parts
     assert objs.max_parts == 2
     # the L mesh has the L3 polycube's mass properties (same solid)
-    l3, mesh = blocks.block(4), objs.block(41)
+    l3, mesh = paper.block(4), objs.block(41)
     assert mesh.mass == pytest.approx(l3.mass, rel=1e-6)
     np.testing.assert_allclose(mesh.inertia, l3.inertia, atol=1e-9)
     assert mesh.com_height == pytest.approx(l3.com_height)
@@ -139,7 +140,7 @@ def test_summaries_add_a_novel_column():
     assert md.splitlines()[-1].count("|") == header.count("|") == 9  # 8 columns
     # the catalog alone: no novel column
     cat_ids = np.repeat(np.arange(1, 19), 3)
-    s2 = stats.summarise({"_block_ids": cat_ids, "DDPG": np.ones((1, 54))})
+    s2 = stats.summarise({"_block_ids": cat_ids, "DDPG": np.ones((1, 54))}, blocks.paper())
     assert list(s2["splits"]) == ["train", "test"]
 
 

@@ -58,7 +58,7 @@ def _fake_evaluation(path, cfg, block_ids, seed=0):
     r["_block_ids"] = block_ids
     meta = {"run": path.name, "episodes": 1, "seeds": 1, "trained": {}, "card": "fabricated",
             "eval_config": cli.to_dict(EvalConfig(episodes=1))}
-    report.write_results(path, "table1", stats.summarise(r), meta, "", r)
+    report.write_results(path, "table1", stats.summarise(r, blocks.paper()), meta, "", r)
     (path / "config.json").write_text(json.dumps(cli.to_dict(cfg)))
     return r
 
@@ -74,14 +74,15 @@ def test_report_from_outcomes_bins_the_rebuilt_placements(tmp_path):
     rep = json.loads((out / "reach.json").read_text())
     assert set(rep["rows"]) == {"DDPG", "CE"}
     d = np.max(np.abs(np.asarray(ep.states.pose)[:, :2]), axis=1)
-    test = stats.split_mask(ep.block_ids, "test")
+    test = stats.split_mask(ep.block_ids, "test", env.objects)
     for a in ("DDPG", "CE"):
         bins = rep["rows"][a]["test"]["bins"]
         for b, (lo, hi) in zip(bins, [(0, 0.05), (0.05, 0.1), (0.1, 0.15)], strict=True):
             m = test & (d >= lo) & ((d < hi) if hi < 0.15 else (d <= hi))
             assert b["episodes"] == int(m.sum())
             assert b["successes"] == int(r[a][0, m].sum())
-    assert sum(b["episodes"] for b in rep["rows"]["CE"]["train"]["bins"]) == len(blocks.TRAIN_IDS)
+    train_bins = rep["rows"]["CE"]["train"]["bins"]
+    assert sum(b["episodes"] for b in train_bins) == len(env.objects.train_ids)
     assert rep["meta"]["ce_init_sigma_m"] == pytest.approx(0.3 * 0.15)
     assert (out / "reach.png").stat().st_size > 0 and "## test blocks" in (
         out / "reach.md").read_text()
@@ -90,7 +91,7 @@ def test_report_from_outcomes_bins_the_rebuilt_placements(tmp_path):
 def test_other_placements_are_refused(tmp_path, capsys):
     cfg = tiny_cfg()
     res = tmp_path / "res"
-    ids = np.repeat(np.arange(1, blocks.NUM_BLOCKS + 1), 2)  # 2 per block: not EvalConfig's 1
+    ids = np.repeat(blocks.paper().ids, 2)  # 2 per block: not EvalConfig's 1
     _fake_evaluation(res, cfg, ids.astype(np.int32))
     with pytest.raises(SystemExit):
         reach.main(["--results", str(res), "--out", str(tmp_path / "out")])
@@ -136,10 +137,11 @@ def test_rows_of_a_run_on_its_own_evaluation(finished_run, tmp_path):
                        "--wide-var", "1", "--argmax-k", "4"]) == 0
     rep = json.loads((out / "reach.json").read_text())
     agree = rep["meta"]["ce_recomputed_agreement"]
-    assert agree == {"same": blocks.NUM_BLOCKS, "episodes": blocks.NUM_BLOCKS}
+    n = len(blocks.paper().ids)  # one episode per block
+    assert agree == {"same": n, "episodes": n}
     new = ["CE (recomputed)", "CE, workspace-wide init (sigma^2 = 1)",
            "critic's best of 4 uniform"]
     assert list(rep["rows"]) == ["DDPG", "CE", *new]
     saved = np.load(out / "reach_outcomes.npz")
     assert sorted(saved.files) == sorted([*new, "_block_ids"])
-    assert all(saved[k].shape == (1, blocks.NUM_BLOCKS) for k in new)
+    assert all(saved[k].shape == (1, n) for k in new)

@@ -141,8 +141,7 @@ def _quat_mat(q):
 
 
 def _block_scene(block_id: int, pose) -> tuple[np.ndarray, ...]:
-    t = blocks.tables()
-    i = block_id - 1
+    t, i = blocks.paper().tables, blocks.paper().index(block_id)
     pos, mat = render.place_boxes(jnp.asarray(t.cube_pos[i]), jnp.asarray(pose, jnp.float32),
                                   jnp.asarray(t.com_height[i]))
     return np.asarray(pos), np.asarray(mat), t.cube_half[i], t.cube_valid[i]
@@ -189,9 +188,8 @@ def _in_image(rc, cam) -> bool:
 
 def _block_corners_np(block_id: int, x: float, y: float, yaws: np.ndarray) -> np.ndarray:
     """World corners float[Y, 8 n, 3] of a block's valid cubes at (x, y, yaw) for every yaw,
-    computed in numpy from blocks.tables() (independent of render.place_boxes)."""
-    t = blocks.tables()
-    i = block_id - 1
+    computed in numpy from the paper's tables (independent of render.place_boxes)."""
+    t, i = blocks.paper().tables, blocks.paper().index(block_id)
     v = t.cube_valid[i]
     signs = np.array(list(itertools.product((-1, 1), repeat=3)), float)
     local = (t.cube_pos[i][v][:, None, :] + signs[None] * t.cube_half[i][v][:, None, :])
@@ -221,7 +219,7 @@ def test_whole_block_in_view_anywhere_in_workspace():
     yaws = np.linspace(-math.pi, math.pi, 145)
     narrow = CameraConfig(fovy_deg=30.0)
     narrow_fails = False
-    for bid in range(1, blocks.NUM_BLOCKS + 1):
+    for bid in blocks.paper().ids:
         for x, y in coms:
             c = _block_corners_np(bid, x, y, yaws)
             assert _in_image(render.project(c, CAM128), CAM128), (bid, x, y)
@@ -260,7 +258,7 @@ def test_depth_matches_mj_ray_128():
 
 def test_depth_matches_mj_ray_every_block():
     rng = np.random.default_rng(3)
-    for bid in range(1, blocks.NUM_BLOCKS + 1):
+    for bid in blocks.paper().ids:
         pose = (*rng.uniform(-0.15, 0.15, 2), rng.uniform(-math.pi, math.pi))
         _compare(CAM32, *_block_scene(bid, pose))
 
@@ -275,7 +273,7 @@ def test_env_observe_matches_mj_ray_on_the_env_model():
     env = env_mod.GraspEnv(EnvConfig(camera=CAM32))
     rng = np.random.default_rng(5)
     observe = jax.jit(env.observe)
-    for bid in range(1, blocks.NUM_BLOCKS + 1):
+    for bid in env.objects.ids:
         pose = jnp.asarray([*rng.uniform(-0.15, 0.15, 2), rng.uniform(-math.pi, math.pi)],
                            jnp.float32)
         state = env.reset(jax.random.PRNGKey(0), bid, pose)

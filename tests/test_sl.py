@@ -13,16 +13,17 @@ from wce_mjx import blocks, sl
 
 
 def test_grasp_table_includes_block_symmetries():
-    table, valid = sl.grasp_table()
-    assert table.shape[0] == blocks.NUM_BLOCKS and valid.any(axis=1).all()
-    by_name = {b.name: i for i, b in enumerate(blocks.catalog())}
+    objects = blocks.paper()
+    table, valid = sl.grasp_table(objects)
+    assert table.shape[0] == len(objects.ids) == 18 and valid.any(axis=1).all()
+    by_name = {b.name: objects.index(b.id) for b in objects.blocks}
     # I3's off-centre grasp at +2.5 cm has its mirror image at -2.5 cm (the block's half turn)
     xs = sorted(round(float(x), 4) for x in table[by_name["I3"], valid[by_name["I3"]], 0])
     assert -0.025 in xs and 0.025 in xs and 0.0 in xs
     # every target of every block is one of its own grasps under a symmetry: same count of
     # distinct grasps as the catalog lists at most times the 8 planar symmetries
-    for b in blocks.catalog():
-        n = int(valid[b.id - 1].sum())
+    for b in objects.blocks:
+        n = int(valid[objects.index(b.id)].sum())
         assert len(b.grasps) <= n <= 8 * len(b.grasps)
 
 

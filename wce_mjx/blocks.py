@@ -7,6 +7,8 @@ docs/objects.md shows the format). Each object is either a polycube (`cells`: cu
 set may `include` another set file (its objects come first; the catalog's novel companion
 `assets/novel.json` includes the catalog). Everything is validated on load, before any
 compile, with errors that name the file, the object and the field (`ObjectSetError`).
+`load(path)` gives a file's `ObjectSet` and `paper()` the catalog's, each read on first use
+(nothing is read at import); ids, splits, tables and grasps are the set's.
 
 From each object this module builds its watertight triangle mesh (a polycube: the exterior
 faces of the voxel set, vertices merged) and takes mass, centre of mass (COM) and inertia from
@@ -39,7 +41,6 @@ MAX_CELLS: int = 12  # default cap on a polycube's cells (a set's "max_cells" ch
 MAX_PARTS: int = 8  # convex parts of one mesh object (MJX collision cost grows with them)
 MAX_HEIGHT: float = 2 * CUBE  # 0.10 m: the gripper starts 1 cm above this; its palm is 12 cm up
 MAX_RADIUS: float = 0.16  # m, farthest point from the COM in x, y (in view anywhere: render.py)
-NUM_BLOCKS: int = 18  # the catalog's
 HIDDEN_HALF: float = 1e-3  # m, half size of the padding boxes / parts hidden inside the object
 SPLITS: tuple[str, ...] = ("train", "test", "novel")
 
@@ -600,44 +601,17 @@ def load(path: str | Path | None = None) -> ObjectSet:
 
 
 # ----------------------------------------------------------------------------- the catalog
-def _catalog_set() -> ObjectSet:
+_PAPER_IDS: tuple[int, ...] = tuple(range(1, 19))  # the paper's 18 blocks
+
+
+def paper() -> ObjectSet:
+    """The paper's 18 polycube blocks (assets/blocks.json, ids 1..18, each with predefined
+    grasps for SL), loaded on first use (and cached, as `load`); ValueError if the file
+    breaks those promises."""
     s = load(ASSET)
-    if s.ids != tuple(range(1, NUM_BLOCKS + 1)) or s.max_parts or s.max_cubes != MAX_CUBES:
-        raise ValueError(f"{ASSET}: the catalog must be polycubes with ids 1..{NUM_BLOCKS} "
+    if s.ids != _PAPER_IDS or s.max_parts or s.max_cubes != MAX_CUBES:
+        raise ValueError(f"{ASSET}: the catalog must be polycubes with ids 1..{len(_PAPER_IDS)} "
                          f"and at most {MAX_CUBES} cubes")
     if not all(b.grasps for b in s.blocks):
         raise ValueError(f"{ASSET}: every catalog block needs predefined grasps (SL)")
     return s
-
-
-def density() -> float:
-    """The catalog's block density, kg/m^3 (from assets/blocks.json)."""
-    return _catalog_set().density
-
-
-def catalog() -> tuple[Block, ...]:
-    """The paper's 18 blocks; index i has id i + 1."""
-    return _catalog_set().blocks
-
-
-def block(block_id: int) -> Block:
-    """The catalog block with this id (1..18); ValueError otherwise."""
-    if isinstance(block_id, bool) or not isinstance(block_id, int | np.integer):
-        raise ValueError(f"block_id must be a Python int in 1..{NUM_BLOCKS}, got {block_id!r}")
-    if not 1 <= int(block_id) <= NUM_BLOCKS:
-        raise ValueError(f"block_id must be in 1..{NUM_BLOCKS}, got {block_id}")
-    return catalog()[int(block_id) - 1]
-
-
-TRAIN_IDS: tuple[int, ...] = _catalog_set().train_ids
-TEST_IDS: tuple[int, ...] = _catalog_set().test_ids
-
-
-def tables() -> BlockTables:
-    """The catalog's padded per-block tables (row i is block id i + 1; read-only)."""
-    return _catalog_set().tables
-
-
-def all_grasps() -> tuple[np.ndarray, np.ndarray]:
-    """Every predefined grasp of the catalog: (block_id int32 [G], grasp float32 [G, 3])."""
-    return _catalog_set().all_grasps()

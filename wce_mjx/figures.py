@@ -108,10 +108,17 @@ def _fig2_jit(key: chex.PRNGKey, *, config: SearchConfig) -> dict[str, jax.Array
     return out
 
 
-def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TEST_IDS[0],
+def default_block(objects: blocks.ObjectSet) -> int:
+    """The Fig. 1 object of a set: its first test object (the catalog's block_1), else its
+    first object."""
+    return (objects.test_ids or objects.ids)[0]
+
+
+def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int | None = None,
          seed: int = 0) -> dict[str, Any]:
-    """Fig. 1 for one placement of `block_id` (a test block by default)."""
+    """Fig. 1 for one placement of `block_id` (None: `default_block` of the env's set)."""
     plt = pyplot()
+    block_id = default_block(env.objects) if block_id is None else block_id
     env.objects.index(block_id)  # ValueError for an id outside the env's set
     states = batch_reset(env, jax.random.PRNGKey(seed)[None], jnp.asarray([block_id], jnp.int32))
     obs = batch_observe(env, states)[0]  # one program each, not one per eager op
@@ -169,11 +176,10 @@ def fig2(path: Path, seed: int = 0) -> dict[str, Any]:
 
 
 def ablation_bars(rates: dict[str, dict[int, float]], split: str, path: Path, title: str,
-                  objects: blocks.ObjectSet | None = None) -> None:
-    """Figs. 4, 5: success rate per block of `split` (bars), one bar per variant of `rates`
-    ({variant: {block id: rate}}, `stats.per_block_rates`) -> PNG."""
+                  objects: blocks.ObjectSet) -> None:
+    """Figs. 4, 5: success rate per object of `split` in `objects` (bars), one bar per
+    variant of `rates` ({variant: {block id: rate}}, `stats.per_block_rates`) -> PNG."""
     plt = pyplot()
-    objects = objects or blocks.load()
     ids = objects.split_ids(split)
     variants = list(rates)
     width = 0.8 / len(variants)
@@ -228,9 +234,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="run folder (name under experiments/runs/, path, or 'latest'); "
                              "'none' draws only Fig. 2")
     parser.add_argument("--out", default=None, help="results folder")
-    parser.add_argument("--block", type=int, default=blocks.TEST_IDS[0],
+    parser.add_argument("--block", type=int, default=None,
                         help="block id of the Fig. 1 state, one of the run's object set "
-                             "(default: the catalog's first test block)")
+                             "(default: the set's first test object)")
     args = parser.parse_args(argv)
     if args.run == "none":
         out = Path(args.out or runs.RESULTS / "figures")
@@ -243,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    if args.block not in env.block_ids:
+    if args.block is not None and args.block not in env.block_ids:
         parser.error(f"--block: {args.block} is not an object of the run's set "
                      f"{env.objects.path.name} (ids {', '.join(map(str, env.block_ids))})")
     out = Path(args.out) if args.out else runs.RESULTS / run_dir.name

@@ -46,14 +46,13 @@ def _symmetries(cells: np.ndarray) -> list[np.ndarray]:
     return found
 
 
-def grasp_table(objects: blocks.ObjectSet | None = None) -> tuple[np.ndarray, np.ndarray]:
+def grasp_table(objects: blocks.ObjectSet) -> tuple[np.ndarray, np.ndarray]:
     """Every object's target grasps in its frame, with symmetric images (a polycube's; a
-    mesh's grasps are taken as given), deduplicated; `objects` defaults to the catalog.
+    mesh's grasps are taken as given), deduplicated.
 
     -> (grasps float32 [N, G, 3] as (x m, y m, yaw rad), valid bool [N, G]), row i = the
-    set's i-th object (the catalog: block id i + 1).
+    set's i-th object (`objects.index`).
     """
-    objects = objects or blocks.load()
     per_block = []
     for b in objects.blocks:
         syms = _symmetries(np.asarray(b.cells, float)) if b.cells else [np.eye(2)]

@@ -54,18 +54,16 @@ def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
     return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
-def split_mask(block_ids: np.ndarray, split: str,
-               objects: blocks.ObjectSet | None = None) -> np.ndarray:
-    """Which entries of block_ids [E] are objects of `split` in `objects` (the catalog)."""
-    return np.isin(block_ids, (objects or blocks.load()).split_ids(split))
+def split_mask(block_ids: np.ndarray, split: str, objects: blocks.ObjectSet) -> np.ndarray:
+    """Which entries of block_ids [E] are objects of `split` in `objects`."""
+    return np.isin(block_ids, objects.split_ids(split))
 
 
-def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE",
-              objects: blocks.ObjectSet | None = None) -> dict[str, Any]:
-    """Per split of `objects` (default the catalog) and approach: rates, intervals, seed
-    spread; paired tests vs `reference`. Also 'per_block': one row per block, approach and
-    seed (successes, episodes, rate)."""
-    objects = objects or blocks.load()
+def summarise(rewards: dict[str, np.ndarray], objects: blocks.ObjectSet,
+              reference: str = "DDPG-WCE") -> dict[str, Any]:
+    """Per split of `objects` and approach: rates, intervals, seed spread; paired tests vs
+    `reference`. Also 'per_block': one row per block, approach and seed (successes,
+    episodes, rate)."""
     ids = rewards["_block_ids"]
     names = [k for k in rewards if not k.startswith("_")]
     out: dict[str, Any] = {"splits": {}, "per_block": []}
@@ -102,10 +100,10 @@ def summarise(rewards: dict[str, np.ndarray], reference: str = "DDPG-WCE",
     return out
 
 
-def per_block_rates(rewards: dict[str, np.ndarray], objects: blocks.ObjectSet | None = None
+def per_block_rates(rewards: dict[str, np.ndarray], objects: blocks.ObjectSet
                     ) -> dict[str, dict[int, float]]:
-    """{approach: {block id: success rate over all seeds and episodes}} (default: catalog)."""
+    """{approach: {block id: success rate over all seeds and episodes}} per object of
+    `objects`."""
     ids = rewards["_block_ids"]
-    objs = (objects or blocks.load()).blocks
-    return {v: {b.id: float(rewards[v][:, ids == b.id].mean()) for b in objs}
+    return {v: {b.id: float(rewards[v][:, ids == b.id].mean()) for b in objects.blocks}
             for v in rewards if not v.startswith("_")}

@@ -60,13 +60,21 @@ class CompareError(ValueError):
 
 def load_run(label: str, results: Path, metrics: Path | None = None,
              table: str = "table1") -> dict[str, Any]:
-    """One evaluated run: meta, outcomes, metrics.jsonl records and (if found) config.json."""
+    """One evaluated run: meta, outcomes, metrics.jsonl records, (if found) config.json, and
+    the ids of each split of the object set it was evaluated on ({split: ids}, from the
+    table's per-block rows)."""
     tj, npz = results / f"{table}.json", results / f"{table}_outcomes.npz"
     for f in (tj, npz):
         if not f.exists():
             raise CompareError(f"{label}: {f} not found (evaluate the run with this version of "
                                f"wce_mjx.evaluate, which writes {npz.name})")
-    meta = json.loads(tj.read_text())["meta"]
+    table = json.loads(tj.read_text())
+    meta = table["meta"]
+    split_ids: dict[str, list[int]] = {}
+    for row in table["per_block"]:
+        ids = split_ids.setdefault(row["split"], [])
+        if row["block"] not in ids:
+            ids.append(row["block"])
     if metrics is None:
         cands = [results / "metrics.jsonl", RUNS / meta["run"] / "metrics.jsonl"]
         metrics = next((c for c in cands if c.exists()), None)
@@ -79,7 +87,8 @@ def load_run(label: str, results: Path, metrics: Path | None = None,
     cfg_path = metrics.parent / "config.json"
     config = json.loads(cfg_path.read_text()) if cfg_path.exists() else None
     return {"label": label, "results": str(results), "metrics": str(metrics), "meta": meta,
-            "outcomes": report.load_outcomes(npz), "records": recs, "config": config}
+            "outcomes": report.load_outcomes(npz), "records": recs, "config": config,
+            "split_ids": split_ids}
 
 
 def check_pairable(runs: list[dict[str, Any]]) -> None:
@@ -157,10 +166,10 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "seeds": r["meta"].get("seeds"), "trained": r["meta"].get("trained", {}),
             "search_in_training": _train_field(r, "search_in_training"),
             "distill_weight": _train_field(r, "distill_weight"),
-            "splits": {s: {a: rates(r["outcomes"][a], stats.split_mask(ids, s))
+            "splits": {s: {a: rates(r["outcomes"][a], _mask(ref, ids, s))
                            for a in names} for s in ("train", "test")}}
         for split in ("train", "test"):
-            m = stats.split_mask(ids, split)
+            m = _mask(ref, ids, split)
             base = ref["outcomes"]["DDPG-WCE"][:, m]
             out["paired"][split][r["label"]] = {
                 a: paired(r["outcomes"][a][:, m], base) for a in PAIRED
@@ -170,6 +179,11 @@ def modes(runs: list[dict[str, Any]]) -> dict[str, Any]:
                     a: paired(r["outcomes"][a][:, m], ref["outcomes"][a][:, m])
                     for a in PAIRED if a in r["outcomes"] and a in ref["outcomes"]}
     return out
+
+
+def _mask(run: dict[str, Any], block_ids: np.ndarray, split: str) -> np.ndarray:
+    """Which episodes of block_ids [E] are objects of `split` in `run`'s evaluation."""
+    return np.isin(block_ids, run["split_ids"].get(split, []))
 
 
 def _env(run: dict[str, Any]) -> Any:

@@ -29,7 +29,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wce_mjx import blocks, cli, evaluate, evaluator, runs
+from wce_mjx import cli, evaluate, evaluator, runs
+from wce_mjx.blocks import ObjectSet
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.ddpg import saturated_share
 from wce_mjx.env import batch_grasp, batch_reset
@@ -63,11 +64,11 @@ def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: 
 
 
 def random_grasp_success(env: Any, n: int, key: jax.Array) -> dict[int, float]:
-    """Success rate of n uniform random grasps (x, y, yaw) per block, placements uniform."""
+    """Success rate of n uniform random grasps (x, y, yaw) per object of the env's set,
+    placements uniform."""
     out = {}
-    for b in blocks.catalog():
+    for b in env.objects.blocks:
         key, k_place, k_act = jax.random.split(key, 3)
-        env.objects.index(b.id)  # ValueError for a block outside the env's set
         states = batch_reset(env, jax.random.split(k_place, n), jnp.full(n, b.id, jnp.int32))
         actions = jax.random.uniform(k_act, (n, 3), minval=-1.0, maxval=1.0)
         out[b.id] = float(jnp.mean(batch_grasp(env, states, actions)[0]))
@@ -93,7 +94,8 @@ def critic_ranking(env: Any, nets: Any, critics: Any, n: int, key: jax.Array,
     return out
 
 
-def markdown(report: dict[str, Any]) -> str:
+def markdown(report: dict[str, Any], objects: ObjectSet) -> str:
+    """diagnose.md of a report on a run whose world holds `objects`."""
     m = report["meta"]
     lines = [f"# Diagnosis of {m['run']}", "",
              f"{m['states']} placements of the training blocks, {m['samples']} uniform actions "
@@ -121,9 +123,10 @@ def markdown(report: dict[str, Any]) -> str:
         rg = report["random_grasps"]
         lines += ["", f"Uniform random grasps, {m['random_grasps']} per block:", "",
                   "| block | split | success |", "|---|---|---|"]
-        for b in blocks.catalog():
+        for b in objects.blocks:
             lines.append(f"| {b.name} | {b.split} | {100 * rg[str(b.id)]:.2f}% |")
-        for split, ids in (("train", blocks.TRAIN_IDS), ("test", blocks.TEST_IDS)):
+        for split in objects.splits:
+            ids = objects.split_ids(split)
             lines.append(f"| **mean** | {split} | "
                          f"{100 * np.mean([rg[str(i)] for i in ids]):.2f}% |")
     return "\n".join(lines) + "\n"
@@ -166,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     t0 = time.time()
     ecfg = EvalConfig(episodes=args.episodes)
-    episodes = evaluator.make_episodes(env, ecfg, blocks.TRAIN_IDS)
+    episodes = evaluator.make_episodes(env, ecfg, env.objects.train_ids)
     com = episodes.states.pose[:, :2]
     key = jax.random.PRNGKey(args.seed)
     report_fn = jax.jit(lambda actor, critic: networks_report(
@@ -193,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else runs.RESULTS / run_dir.name
     out.mkdir(parents=True, exist_ok=True)
     (out / "diagnose.json").write_text(json.dumps(report, indent=2))
-    text = markdown(report)
+    text = markdown(report, env.objects)
     (out / "diagnose.md").write_text(text)
     print(text)
     print(f"wrote {out}/diagnose.json, diagnose.md ({report['meta']['wall_s']:.1f} s)")

@@ -39,8 +39,8 @@ SCENE_POSE = (0.04, -0.03, 0.5)
 
 def scene_boxes() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The benchmark scene's boxes: pos f32[6, 3], mat f32[6, 3, 3], half f32[6, 3], valid."""
-    t = blocks.tables()
-    i = SCENE_BLOCK - 1
+    objects = blocks.paper()
+    t, i = objects.tables, objects.index(SCENE_BLOCK)
     pos, mat = render.place_boxes(t.cube_pos[i], np.asarray(SCENE_POSE, np.float32),
                                   t.com_height[i])
     return np.asarray(pos), np.asarray(mat), t.cube_half[i].copy(), t.cube_valid[i].copy()

@@ -5,8 +5,8 @@ representative block: MJX always simulates 6 cube geoms, so its cost does not de
 block), the same initial states and the same open-loop controls (env.native_inputs).
 Episodes: I3 at uniform random poses, gripped at its centre across the 5 cm side (the grasp
 moved with the block), so every episode closes on and lifts the block. One more MJX row
-("mixed") runs random predefined grasps of all 18 blocks through the same compiled executable
-(no recompile; its compile_s reads 0).
+("mixed") runs random predefined grasps of every object of the env's set (the paper's 18
+blocks) through the same compiled executable (no recompile; its compile_s reads 0).
 
 Timing: compile (lower + compile) is reported separately; throughput is the median of REPS
 steady-state calls after a warm-up, each ended by block_until_ready.
@@ -31,7 +31,6 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from wce_mjx import blocks
 from wce_mjx import env as E
 from wce_mjx.config import EnvConfig
 from wce_mjx.lab.bench.report import DEFAULT_OUT, record
@@ -53,7 +52,7 @@ def _i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
 
 def _mixed_batch(env: E.GraspEnv, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    ids, gs = blocks.all_grasps()
+    ids, gs = env.objects.all_grasps()
     k = rng.integers(0, len(ids), n)
     h = 0.8 * env.config.workspace_half
     pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
@@ -115,7 +114,7 @@ def bench_native(env: E.GraspEnv, n: int, threads: int | None = None) -> dict:
     dt = _time(go)
     # block COM z (qpos[2]) is state[..., 1 + 2]: FULLPHYSICS starts with time
     z = state[:, -1, 1 + 2]
-    com_h = float(blocks.tables().com_height[BLOCK - 1])
+    com_h = float(env.objects.tables.com_height[env.objects.index(BLOCK)])
     success = float(np.mean(z - com_h >= env.config.success_rise))
     return dict(impl="mujoco.rollout", batch=n, episodes_per_s=n / dt,
                 steps_per_s=n * env.n_steps / dt, compile_s=0.0, block=f"{BLOCK} I3",
