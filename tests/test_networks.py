@@ -247,6 +247,37 @@ def test_spatial_actor_reads_out_where_its_features_are():
 
 
 
+def test_networks_come_by_name():
+    """The registries hold the names configs validate against; a registered constructor gets
+    the NetworkConfig fields and context it names, and make_networks builds it."""
+    from wce_mjx import config
+
+    assert tuple(networks.ACTORS) == config.ACTORS
+    assert tuple(networks.CRITICS) == config.CRITICS
+    with pytest.raises(TypeError, match="keyword-only"):
+        networks.actor("bad")(lambda hidden: None)  # positional
+    with pytest.raises(TypeError, match="widths"):
+        networks.critic("bad")(lambda *, widths: None)  # not a NetworkConfig field
+    assert "bad" not in networks.ACTORS and "bad" not in networks.CRITICS
+    seen = {}
+
+    def tiny(*, action_dim, hidden, dtype):
+        seen.update(action_dim=action_dim, hidden=hidden, dtype=dtype)
+        return networks.Parts(networks.FlatTrunk(), networks.MLPHead(hidden, action_dim))
+
+    networks.ACTORS["tiny"] = tiny
+    try:
+        nets = make_networks(NetworkConfig(critic="paper", actor="tiny", hidden=(5,)), (4,), 2,
+                             env=EnvConfig())
+    finally:
+        del networks.ACTORS["tiny"]
+    assert seen == {"action_dim": 2, "hidden": (5,), "dtype": jnp.float32}
+    actor, _ = nets.init(jax.random.PRNGKey(0))
+    assert nets.actor(actor, jnp.zeros((3, 4))).shape == (3, 2)
+    with pytest.raises(ValueError, match="net.actor: unknown 'tiny'"):
+        make_networks(NetworkConfig(actor="tiny"), (32, 32, 4), 3, env=ENV32)
+
+
 ENV32 = EnvConfig(camera=CameraConfig(image_size=32))
 SMALL = dict(channels=(4, 4), kernels=(5, 3), hidden=(8, 6), fmap_strides=(1, 2), crop_px=12,
              patch_px=5)

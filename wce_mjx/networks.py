@@ -4,6 +4,12 @@ Paper (section IV-A): 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3),
 FC 300, FC 200, then 3 outputs (actor) or 1 (critic); the critic's action joins the
 flattened conv output. Each network has its own trunk (the paper does not share them).
 
+Networks come by name: `ACTORS` and `CRITICS` map NetworkConfig.actor / .critic to
+constructors registered with `@actor(name)` / `@critic(name)` (as Brax's `make_*_networks`):
+keyword-only functions whose arguments are the NetworkConfig fields they read and any of
+obs_shape, action_dim, dtype, env, returning `Parts` (trunk, head); `make_networks` builds the
+chosen pair. A new network: such a function, and its name in config.ACTORS / CRITICS.
+
 Every critic is split into `features(s)` (its trunk, run once per state) and
 `q_from_features(h, a)` (its head), and the head again into `pre(h)` (once per state) and
 `post(z, a)` (once per action), so a search over actions (`wce_mjx.search`) runs per
@@ -38,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -127,11 +134,10 @@ class ConvTrunk(nn.Module):
 
     channels: Sequence[int]
     kernels: Sequence[int]
-    stride: int
+    strides: Sequence[int]  # one per conv layer
     dtype: Any = jnp.float32
     conv_grad: str = "explicit"  # NetworkConfig.conv_grad
     coords: EnvConfig | None = None  # CoordConv: append action_coords(coords) as 2 channels
-    strides: Sequence[int] = ()  # one stride per conv layer; () = `stride` for every layer
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -139,8 +145,7 @@ class ConvTrunk(nn.Module):
         if self.coords is not None:
             xy = jnp.asarray(action_coords(self.coords), self.dtype)
             x = jnp.concatenate([x, jnp.broadcast_to(xy, (*x.shape[:-1], 2))], axis=-1)
-        strides = tuple(self.strides) or (self.stride,) * len(self.channels)
-        for c, k, st in zip(self.channels, self.kernels, strides, strict=True):
+        for c, k, st in zip(self.channels, self.kernels, self.strides, strict=True):
             if self.conv_grad == "explicit":
                 x = Conv(c, k, st, self.dtype)(x)
             else:
@@ -492,66 +497,174 @@ def abstract_params(nets: Networks) -> tuple[Any, Any]:
     return jax.eval_shape(nets.init, jax.random.PRNGKey(0))
 
 
+# ----------------------------------------------------------------------------- by name
+@dataclasses.dataclass(frozen=True)
+class Parts:
+    """What an actor or critic constructor returns: its trunk (features of a state, once per
+    state) and its head (an actor's: features -> action preactivation; a critic's: with
+    methods pre(h) and post(z, a)); feature_ndim = trailing axes of one state's features."""
+
+    trunk: nn.Module
+    head: nn.Module
+    feature_ndim: int = 1
+
+
+ACTORS: dict[str, Callable[..., Parts]] = {}  # NetworkConfig.actor -> constructor
+CRITICS: dict[str, Callable[..., Parts]] = {}  # NetworkConfig.critic -> constructor
+# what a constructor may ask for besides NetworkConfig's fields (make_networks supplies them)
+CONTEXT = ("obs_shape", "action_dim", "dtype", "env")
+
+
+def _register(table: dict[str, Callable[..., Parts]], name: str):
+    def add(fn: Callable[..., Parts]) -> Callable[..., Parts]:
+        known = {f.name for f in dataclasses.fields(NetworkConfig)} | set(CONTEXT)
+        params = inspect.signature(fn).parameters.values()
+        bad = [p.name for p in params if p.kind is not p.KEYWORD_ONLY or p.name not in known]
+        if bad:
+            raise TypeError(f"{fn.__name__}: every argument must be keyword-only and a "
+                            f"NetworkConfig field or one of {CONTEXT}, got {bad}")
+        table[name] = fn
+        return fn
+    return add
+
+
+def actor(name: str):
+    """Register an actor constructor under NetworkConfig.actor = name (also add the name to
+    config.ACTORS, which validates configs before anything is built)."""
+    return _register(ACTORS, name)
+
+
+def critic(name: str):
+    """Register a critic constructor under NetworkConfig.critic = name (and config.CRITICS)."""
+    return _register(CRITICS, name)
+
+
+def _per_layer(stride: int, strides: Sequence[int], channels: Sequence[int]) -> tuple[int, ...]:
+    """Strides of each conv layer: `strides` if given, else `stride` for every layer."""
+    return tuple(strides) or (int(stride),) * len(channels)
+
+
+@actor("paper")
+def paper_actor(*, obs_shape: tuple[int, ...], action_dim: int, channels: Sequence[int],
+                kernels: Sequence[int], stride: int, actor_strides: Sequence[int],
+                hidden: Sequence[int], dtype: Any, conv_grad: str) -> Parts:
+    """The paper's actor: conv trunk (strides `actor_strides`, () = `stride` per layer), FC
+    hidden..., action_dim outputs; on vector observations [D] the FC layers alone."""
+    if len(obs_shape) == 1:
+        trunk: nn.Module = FlatTrunk()
+    else:
+        trunk = ConvTrunk(tuple(channels), tuple(kernels),
+                          _per_layer(stride, actor_strides, channels), dtype, conv_grad)
+    return Parts(trunk, MLPHead(tuple(hidden), action_dim, dtype))
+
+
+@actor("coord")
+def coord_actor(*, env: EnvConfig, action_dim: int, channels: Sequence[int],
+                kernels: Sequence[int], stride: int, actor_strides: Sequence[int],
+                hidden: Sequence[int], dtype: Any, conv_grad: str) -> Parts:
+    """The paper's actor with two CoordConv input channels (`action_coords`)."""
+    trunk = ConvTrunk(tuple(channels), tuple(kernels), _per_layer(stride, actor_strides, channels),
+                      dtype, conv_grad, env)
+    return Parts(trunk, MLPHead(tuple(hidden), action_dim, dtype))
+
+
+@actor("spatial")
+def spatial_actor(*, env: EnvConfig, action_dim: int, channels: Sequence[int],
+                  kernels: Sequence[int], fmap_strides: Sequence[int], hidden: Sequence[int],
+                  dtype: Any) -> Parts:
+    """Spatial-softmax keypoints (`KeypointTrunk`, strides fmap_strides), then FC layers."""
+    trunk = KeypointTrunk(env, tuple(channels), tuple(kernels), tuple(fmap_strides), dtype)
+    return Parts(trunk, MLPHead(tuple(hidden), action_dim, dtype))
+
+
+@critic("paper")
+def paper_critic(*, obs_shape: tuple[int, ...], action_dim: int, channels: Sequence[int],
+                 kernels: Sequence[int], stride: int, hidden: Sequence[int], dtype: Any,
+                 conv_grad: str) -> Parts:
+    """The paper's critic: conv trunk (`stride` per layer) on the whole image [F] (vector
+    observations: as they are), the action joined at the first FC layer (`CriticHead`)."""
+    if len(obs_shape) == 1:
+        trunk: nn.Module = FlatTrunk()
+    else:
+        trunk = ConvTrunk(tuple(channels), tuple(kernels), _per_layer(stride, (), channels),
+                          dtype, conv_grad)
+    example = jnp.zeros((1, *obs_shape), jnp.uint8 if len(obs_shape) == 3 else jnp.float32)
+    feature_dim = int(jax.eval_shape(lambda: trunk.init_with_output(
+        jax.random.PRNGKey(0), example)[0]).shape[-1])
+    return Parts(trunk, CriticHead(tuple(hidden), feature_dim, action_dim, dtype))
+
+
+@critic("glimpse")
+def glimpse_critic(*, env: EnvConfig, crop_px: int, crop_m: float, crop_z: float,
+                   channels: Sequence[int], kernels: Sequence[int], stride: int,
+                   hidden: Sequence[int], dtype: Any) -> Parts:
+    """The image as features; the paper's conv stack and FC layers on the grasp's crop."""
+    head = GlimpseHead(env, crop_px, crop_m, crop_z, tuple(channels), tuple(kernels), stride,
+                       tuple(hidden), dtype)
+    return Parts(ImageInput(), head, feature_ndim=3)
+
+
+@critic("fmap")
+def fmap_critic(*, env: EnvConfig, channels: Sequence[int], kernels: Sequence[int],
+                fmap_strides: Sequence[int], patch_px: int, crop_m: float, crop_z: float,
+                hidden: Sequence[int], dtype: Any) -> Parts:
+    """A conv feature map once per state (`MapTrunk`); FC layers on its patch at the grasp."""
+    trunk = MapTrunk(tuple(channels), tuple(kernels), tuple(fmap_strides), dtype)
+    head = PatchHead(env, patch_px, crop_m, crop_z, math.prod(fmap_strides), tuple(hidden),
+                     dtype)
+    return Parts(trunk, head, feature_ndim=3)
+
+
+def _build(kind: str, config: NetworkConfig, **context: Any) -> Parts:
+    """The `kind` ("actor" / "critic") of `config`: its constructor called with the keywords
+    it names, from `context` and `config`'s fields. A constructor that names `env` looks at
+    an image through the env's camera: ValueError unless obs_shape is that camera's image
+    (and, where it names crop_z, the crop plane lies below the camera)."""
+    name = getattr(config, kind)
+    table = ACTORS if kind == "actor" else CRITICS
+    if name not in table:
+        raise ValueError(f"net.{kind}: unknown {name!r} (known: {', '.join(table)})")
+    fn = table[name]
+    names = inspect.signature(fn).parameters
+    if "env" in names:
+        obs_shape, env = context["obs_shape"], context["env"]
+        if len(obs_shape) != 3:
+            raise ValueError(f"net.{kind} {name!r} looks at an image; obs_shape {obs_shape} "
+                             "is not [S, S, C] (use 'paper')")
+        if env is None:
+            raise ValueError(f"net.{kind} {name!r}: need the env config (camera and action "
+                             "scale) to place grasps in the image: pass env=")
+        if env.camera.image_size != obs_shape[0]:
+            raise ValueError(f"env.camera.image_size {env.camera.image_size} != obs_shape "
+                             f"{obs_shape}")
+        if "crop_z" in names and config.crop_z >= env.camera.height:
+            raise ValueError(f"net.crop_z: must lie below the camera ({env.camera.height} m), "
+                             f"got {config.crop_z}")
+    return fn(**{n: context[n] if n in context else getattr(config, n) for n in names})
+
+
 def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: int,
                   critic_output: str = "probability", env: EnvConfig | None = None) -> Networks:
-    """Build the actor and critic of `config` for images [S, S, C] or vectors [D] (no trunk;
-    the paper's critic only). The glimpse and fmap critics and the coord actor need `env`
-    (the camera and the action scale) to know where a grasp lies in the image. `config` is
-    trusted to be valid (`NetworkConfig.validate`)."""
+    """The actor ACTORS[config.actor] and the critic CRITICS[config.critic] for images
+    [S, S, C] or vectors [D] (the paper's networks only). Networks that look through the
+    camera (every one but the paper's) need `env` (the camera and the action scale) to know
+    where a grasp lies in the image. `config` is trusted to be valid
+    (`NetworkConfig.validate`)."""
     if critic_output not in ("probability", "value"):
         raise ValueError(f"critic_output must be 'probability' or 'value', got {critic_output!r}")
     if action_dim < 1:
         raise ValueError(f"action_dim must be >= 1, got {action_dim}")
     obs_shape = tuple(int(s) for s in obs_shape)
-    dtype = jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32
-    needs_view = config.critic != "paper" or config.actor != "paper"
-    if needs_view and len(obs_shape) != 3:
-        raise ValueError(f"net.critic {config.critic!r} / net.actor {config.actor!r} look at "
-                         f"an image; obs_shape {obs_shape} is not [S, S, C] (use 'paper')")
-    if needs_view:
-        if env is None:
-            raise ValueError(f"net.critic {config.critic!r} / net.actor {config.actor!r} need "
-                             "the env config (camera and action scale): pass env=")
-        if env.camera.image_size != obs_shape[0]:
-            raise ValueError(f"env.camera.image_size {env.camera.image_size} != obs_shape "
-                             f"{obs_shape}")
-        if config.crop_z >= env.camera.height:
-            raise ValueError(f"net.crop_z: must lie below the camera ({env.camera.height} m), "
-                             f"got {config.crop_z}")
-    if len(obs_shape) == 3 and config.actor == "spatial":
-        trunk: nn.Module = KeypointTrunk(env, tuple(config.channels), tuple(config.kernels),
-                                         tuple(config.fmap_strides), dtype)
-        paper_trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride,
-                                           dtype, config.conv_grad)
-    elif len(obs_shape) == 3:
-        trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                          config.conv_grad, env if config.actor == "coord" else None,
-                          tuple(config.actor_strides))
-        paper_trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                                config.conv_grad)
-    elif len(obs_shape) == 1:
-        trunk = paper_trunk = FlatTrunk()
-    else:
+    if len(obs_shape) not in (1, 3):
         raise ValueError(f"obs_shape must be [S, S, C] or [D], got {obs_shape}")
-    actor_head = MLPHead(config.hidden, action_dim, dtype)
-    common = dict(config=config, obs_shape=obs_shape, action_dim=action_dim,
-                  critic_output=critic_output, trunk=trunk, actor_head=actor_head)
-    if config.critic == "glimpse":
-        head = GlimpseHead(env, config.crop_px, config.crop_m, config.crop_z,
-                           tuple(config.channels), tuple(config.kernels), config.stride,
-                           tuple(config.hidden), dtype)
-        return Networks(**common, critic_trunk=ImageInput(), critic_head=head, feature_ndim=3)
-    if config.critic == "fmap":
-        map_trunk = MapTrunk(tuple(config.channels), tuple(config.kernels),
-                             tuple(config.fmap_strides), dtype)
-        head = PatchHead(env, config.patch_px, config.crop_m, config.crop_z,
-                         math.prod(config.fmap_strides), tuple(config.hidden), dtype)
-        return Networks(**common, critic_trunk=map_trunk, critic_head=head, feature_ndim=3)
-    example = jnp.zeros((1, *obs_shape), jnp.uint8 if len(obs_shape) == 3 else jnp.float32)
-    feature_dim = int(jax.eval_shape(lambda: paper_trunk.init_with_output(
-        jax.random.PRNGKey(0), example)[0]).shape[-1])
-    return Networks(**common, critic_trunk=paper_trunk,
-                    critic_head=CriticHead(tuple(config.hidden), feature_dim, action_dim, dtype))
+    context = dict(obs_shape=obs_shape, action_dim=action_dim, env=env,
+                   dtype=jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32)
+    crit = _build("critic", config, **context)
+    act = _build("actor", config, **context)
+    return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
+                    critic_output=critic_output, trunk=act.trunk, actor_head=act.head,
+                    critic_trunk=crit.trunk, critic_head=crit.head,
+                    feature_ndim=crit.feature_ndim)
 
 
 def param_count(params: Params) -> int:
