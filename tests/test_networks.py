@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import networks
+from wce_mjx import layers, networks
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, NetworkConfig
 from wce_mjx.networks import make_networks, param_count
 
@@ -83,7 +83,7 @@ def test_conv_same_gradients_equal_autodiff(size, k, s, c):
     lax.conv_general_dilated, for odd and even sizes, strides 1-3 and even kernels."""
     import numpy as np
 
-    from wce_mjx.networks import conv_same
+    from wce_mjx.layers import conv_same
 
     def ref(x, w):
         return jax.lax.conv_general_dilated(x, w, (s, s), "SAME",
@@ -148,7 +148,7 @@ def _crop(env, block_pose, grasp_pose, px=20):
     obs = world.observe(world.reset(jax.random.PRNGKey(0), 5, jnp.asarray(block_pose,
                                                                          jnp.float32)))
     a = pose_to_action(jnp.asarray(grasp_pose, jnp.float32), env)
-    return np.asarray(networks.glimpse(obs, a, env, px, 0.24, 0.05))
+    return np.asarray(layers.glimpse(obs, a, env, px, 0.24, 0.05))
 
 
 def test_glimpse_moves_and_turns_with_the_scene():
@@ -183,7 +183,7 @@ def test_glimpse_critic_gradient_reaches_the_action():
 def test_bilinear_matches_pixels_and_interpolates():
     img = jnp.arange(5 * 6 * 2, dtype=jnp.float32).reshape(5, 6, 2)
     rc = jnp.array([[2.0, 3.0], [2.5, 3.0], [1.0, 4.25], [-3.0, 1.0]])
-    got = np.asarray(networks.bilinear(img, rc))
+    got = np.asarray(layers.bilinear(img, rc))
     np.testing.assert_allclose(got[0], img[2, 3])
     np.testing.assert_allclose(got[1], (img[2, 3] + img[3, 3]) / 2)
     np.testing.assert_allclose(got[2], 0.75 * img[1, 4] + 0.25 * img[1, 5])
@@ -194,7 +194,7 @@ def test_coord_actor_and_fmap_critic():
     """The CoordConv actor sees 2 more input channels (the pixel's action coordinates, +-1 at
     the workspace edges); the fmap critic's features are its conv map, shared across actions."""
     env = EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24))
-    xy = networks.action_coords(env)
+    xy = layers.action_coords(env)
     half = env.workspace_half / (math.tan(math.radians(12)) * env.camera.height)
     np.testing.assert_allclose(xy[0, -1], [(31.5 / 16 - 1) / half, (1 - 0.5 / 16) / half],
                                rtol=1e-5)
@@ -216,8 +216,8 @@ def test_spatial_actor_reads_out_where_its_features_are():
     lies inside the map's coordinate range, and a channel that fires at one spot alone (a
     sharp softmax) reads out that spot's coordinates."""
     env = EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24))
-    xy = networks.action_coords(env)
-    cells = networks.map_coords(env, 2)
+    xy = layers.action_coords(env)
+    cells = layers.map_coords(env, 2)
     assert cells.shape == (16, 16, 2)
     np.testing.assert_allclose(cells[3, 5], xy[6:8, 10:12].mean(axis=(0, 1)), rtol=1e-6)
     cfg = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,), actor="spatial",
@@ -263,7 +263,7 @@ def test_networks_come_by_name():
 
     def tiny(*, action_dim, hidden, dtype):
         seen.update(action_dim=action_dim, hidden=hidden, dtype=dtype)
-        return networks.Parts(networks.FlatTrunk(), networks.MLPHead(hidden, action_dim))
+        return networks.Parts(layers.FlatTrunk(), layers.MLPHead(hidden, action_dim))
 
     networks.ACTORS["tiny"] = tiny
     try:

@@ -158,7 +158,7 @@ class NetworkConfig:
     patch_px: int = 7  # fmap: samples per side of the patch of the feature map
     compute_dtype: str = "float32"  # "float32" or "bfloat16" (params stay float32)
     # how the conv layers' gradients are built: "explicit" writes both as canonical
-    # convolutions (wce_mjx.networks.conv_same); "xla" leaves them to autodiff, whose
+    # convolutions (wce_mjx.layers.conv_same); "xla" leaves them to autodiff, whose
     # weight-gradient convolutions XLA:CPU runs ~8x slower inside lax.scan/while loops
     # (jax-ml/jax#12868), i.e. inside every training chunk. Same values either way.
     conv_grad: str = "explicit"

@@ -300,7 +300,7 @@ def head_split(networks: Networks, critic_params: Params
                           Callable[[jax.Array, jax.Array], jax.Array]]:
     """The critic head as (pre(h[..., F]) -> z[..., H1], post(z, a[..., d]) -> q[...]).
 
-    The head's first layer is linear in concat(h, a) (`networks.CriticHead`): `pre` (the
+    The head's first layer is linear in concat(h, a) (`layers.CriticHead`): `pre` (the
     F x H1 product) runs once per state and `post` (d x H1, then the rest of the head and the
     output map) once per sample; post(pre(h), a) == q_from_features(h, a).
     """
