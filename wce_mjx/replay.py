@@ -18,7 +18,7 @@ uniform 1 / n, i.e. w_i = (T(i) / P_mix(i))^beta over its largest value. (Weight
 1 / n would undo the rebalancing in expectation once beta reaches 1: the loss would again be
 the buffer's ~1.5% successes, only with less variance.) With beta = 1 the expected weighted
 loss is T's: a share s + (1 - s) n_pos / n of it on successes, the minibatches of
-`python -m wce_mjx.lab.probe --positive_share s`. With no success stored, the draw and weights
+`python -m wce_mjx.lab.probe --success_share s`. With no success stored, the draw and weights
 are P's.
 Everything here is jit-able and vmaps over a leading seed axis.
 """

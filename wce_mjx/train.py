@@ -64,8 +64,7 @@ def _cpu() -> TrainConfig:
     24 cm), batch 32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
     over 1,280 iterations, 3,200 iterations; progress evaluations every 1,600 iterations with
     the critic's ROC AUC on 1,000 uniform random grasps; no SL. The learning check
-    (experiments/learning_check.py) and the CPU A/Bs (experiments/lib.sh small_run) start
-    from it."""
+    (experiments/learning_check.py; tests/test_learning.py) starts from it."""
     return TrainConfig(
         preset="cpu", seeds=1, chunk=320, checkpoint_every=1600, train_sl=False,
         eval_every=1600, eval_episodes=20, eval_auc_grasps=1000,

@@ -10,7 +10,7 @@ Implementations, all on the same scene (block I3x2: 6 cubes, 10 cm tall, at pose
                   ids and normals (what an RGB-D frame needs) into per-thread buffers that are
                   reused across frames; no shading or uint8 conversion, so it does less work.
   mjx_ray         `mjx.ray` vmapped over the pixel rays and the worlds (depth + geom id only),
-                  for reference (NOTES.md measured it before this renderer existed).
+                  for reference (MJX's own ray casts: the alternative to this renderer).
 Steady state: one warm-up call, then the median of `reps` timed calls (block_until_ready).
 """
 
