@@ -1,8 +1,10 @@
 """Evaluation statistics, and evaluate / ablate / figures end to end on a tiny smoke run."""
 
+import csv
 import json
 
 import numpy as np
+import PIL.Image
 import pytest
 
 from wce_mjx import ablate, blocks, evaluate, evaluator, figures, report, stats
@@ -67,29 +69,92 @@ def test_sl_with_fewer_seeds_is_paired_over_its_seeds():
     assert "SL 1 (paired over those)" in md
 
 
+def _table_rows(md: str) -> dict[str, list[str]]:
+    """A markdown table's body rows: {first cell: the other cells}."""
+    rows = [ln.split("|")[1:-1] for ln in md.splitlines()
+            if ln.startswith("| ") and not ln.startswith(("| Approach", "| Variant"))]
+    return {r[0].strip(): [c.strip() for c in r[1:]] for r in rows}
+
+
+def _rate_cell(outcomes: np.ndarray, mask: np.ndarray) -> str:
+    """How a table cell starts: the seed-mean success rate (%) of outcomes [S, E][:, mask]."""
+    return f"{100 * outcomes[:, mask].mean(axis=1).mean():.2f} +- "
+
+
+def _assert_png_size(path, inches: tuple[float, float], dpi: int) -> None:
+    """The PNG is a figure of `inches` (width, height) at `dpi` (to a pixel of rounding)."""
+    size = PIL.Image.open(path).size
+    assert all(abs(px - n * dpi) <= 1 for px, n in zip(size, inches, strict=True)), (path, size)
+
+
 @pytest.mark.optimized
 def test_evaluate_ablate_figures_end_to_end(finished_run, tmp_path):
     out = tmp_path / "results"
     args = ["--run", str(finished_run), "--episodes", "1", "--out", str(out)]
     assert evaluate.main(args) == 0
+    paper = blocks.paper()  # the run's set
     data = json.loads((out / "table1.json").read_text())
     assert set(data["splits"]["test"]) == set(evaluate.APPROACHES)
     assert data["meta"]["episodes"] == 1
-    assert (out / "table1.md").read_text().count("|") > 20
-    assert len((out / "table1_per_block.csv").read_text().splitlines()) == 1 + 18 * 5
     outcomes = report.load_outcomes(out / "table1_outcomes.npz")  # every episode, for pairing
     assert set(outcomes) == set(evaluate.APPROACHES) | {"_block_ids"}
     assert outcomes["DDPG"].shape == (data["meta"]["seeds"], 18)
-    again = stats.summarise(outcomes, blocks.paper())
-    assert again["splits"]["test"]["DDPG"]["rate"] == pytest.approx(
-        data["splits"]["test"]["DDPG"]["rate"])
+    ids = outcomes["_block_ids"]
+    np.testing.assert_array_equal(ids, paper.ids)  # one episode per block, block-major
+    masks = {s: stats.split_mask(ids, s, paper) for s in ("train", "test")}
+    # Table I: one row per approach; ours from the outcomes, the paper's, the paired test
+    rows = _table_rows((out / "table1.md").read_text())
+    assert sorted(rows) == sorted(evaluate.APPROACHES)
+    wce = outcomes["DDPG-WCE"]
+    for a, cells in rows.items():
+        assert cells[0].startswith(_rate_cell(outcomes[a], masks["train"])), (a, cells)
+        assert cells[1].startswith(_rate_cell(outcomes[a], masks["test"])), (a, cells)
+        p = report.PAPER_TABLE1[a]
+        assert cells[2:4] == [f"{p[0]:.2f} +- {p[1]:.2f}%", f"{p[2]:.2f} +- {p[3]:.2f}%"]
+        for split, m in masks.items():
+            assert data["splits"][split][a]["rate"] == pytest.approx(outcomes[a][:, m].mean())
+        if a != "DDPG-WCE":
+            k = min(len(outcomes[a]), len(wce))
+            t = stats.mcnemar_exact(outcomes[a][:k, masks["test"]], wce[:k, masks["test"]])
+            assert cells[4].startswith(f"WCE-only {t['b_only']}, {a}-only {t['a_only']}, ")
+    with (out / "table1_per_block.csv").open() as f:
+        per_block = list(csv.DictReader(f))
+    assert len(per_block) == 18 * 5
+    for r in per_block:  # each block's successes, as the outcomes have them
+        a, b, seed = r["approach"], int(r["block"]), int(r["seed_index"])
+        assert r["split"] == paper.block(b).split and r["name"] == paper.block(b).name
+        assert int(r["successes"]) == int(outcomes[a][seed, ids == b].sum()), r
+
     assert ablate.main(args) == 0
-    for f in ("ablation.json", "ablation.md", "ablation_per_block.csv",
-              "fig4_ablation_train.png", "fig5_ablation_test.png"):
-        assert (out / f).stat().st_size > 0, f
+    ab = report.load_outcomes(out / "ablation_outcomes.npz")
+    assert set(ab) == set(ablate.VARIANTS) | {"_block_ids"}
+    for v in ("DDPG-WCE", "CE"):  # the same approaches on the same placements as Table I
+        np.testing.assert_array_equal(ab[v], outcomes[v])
+    rows = _table_rows((out / "ablation.md").read_text())
+    assert list(rows) == [report.ABLATION_LABELS.get(v, v) for v in ablate.VARIANTS]
+    for v in ablate.VARIANTS:
+        cells = rows[report.ABLATION_LABELS.get(v, v)]
+        assert [c.split(" +- ")[0] + " +- " for c in cells] == [
+            _rate_cell(ab[v], masks[s]) for s in ("train", "test")], (v, cells)
+    # Figs. 4, 5: one bar group per block of the split (the figure is as wide as they need)
+    for name, split in (("fig4_ablation_train.png", "train"), ("fig5_ablation_test.png", "test")):
+        _assert_png_size(out / name, (max(6, 1.1 * len(paper.split_ids(split)) + 2), 3.6), 120)
+
     assert figures.main(["--run", str(finished_run), "--out", str(out)]) == 0
-    for f in ("fig1_q_map.png", "fig2_ce_vs_wce.png", "training_curves.png"):
-        assert (out / f).stat().st_size > 1000, f
+    info = json.loads((out / "figures.json").read_text())
+    assert info["fig1"]["block"] == paper.test_ids[0]  # the set's first test block
+    assert 0.0 <= info["fig1"]["q_min"] <= info["fig1"]["q_max"] <= 1.0
+    assert info["fig1"]["q_min"] < info["fig1"]["q_max"]  # Q varies over the map
+    assert info["fig2"] == pytest.approx(figures.fig2(tmp_path / "fig2_again.png"))
+    assert info["fig2"]["wce_dist"] < info["fig2"]["ce_dist"]
+    recs = [json.loads(x) for x in (finished_run / "metrics.jsonl").read_text().splitlines() if x]
+    logged = {f"{r['phase']}/{k}" for r in recs for k in r}
+    assert {"ddpg/critic_loss", "eval/wce_success", "sl/sl_loss"} <= set(info["curves"])
+    assert set(info["curves"]) <= logged
+    rows_of_panels = -(-len(info["curves"]) // 4)  # 4 panels a row
+    _assert_png_size(out / "fig1_q_map.png", (11, 3.6), 120)
+    _assert_png_size(out / "fig2_ce_vs_wce.png", (5, 5), 120)
+    _assert_png_size(out / "training_curves.png", (16, 2.8 * rows_of_panels), 110)
 
 
 def test_fig2_wce_mean_closer_to_optimum(tmp_path):

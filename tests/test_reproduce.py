@@ -4,6 +4,8 @@ continued by the same command; bad input rejected before anything compiles."""
 import json
 import shutil
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -51,7 +53,13 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     assert all(st[s]["status"] == "done" for s in reproduce.STAGES)
     for s in reproduce.STAGES:  # provenance of every stage
         assert {"card", "commit", "date", "wall_s"} <= set(st[s]), s
-        assert st[s]["calls"][-1]["compiles"]["count"] >= 0
+        for call in st[s]["calls"]:  # its compiles, as runs.CompileCounter counts them (a
+            c = call["compiles"]  # stage may compile nothing: the process holds its programs)
+            assert set(c) == {"count", "seconds", "cache_hits", "top"}, (s, c)
+            assert (c["top"] == []) == (c["count"] == 0), (s, c)
+            assert sum(t["count"] for t in c["top"]) <= c["count"] and len(c["top"]) <= 8, (s, c)
+    # Fig. 1's q map jits a new function each time: the figures stage compiles (or loads) it
+    assert st["figures"]["calls"][0]["compiles"]["count"] >= 1
     phases = json.loads((out / "summary.json").read_text())["phases"]
     assert phases["ddpg"]["iteration"] == 64 and phases["sl"]["iteration"] == 32
     assert st["table1"]["approaches"] == ["DDPG", "CE", "DDPG-CE", "DDPG-WCE"]  # before SL
@@ -132,3 +140,20 @@ def test_novel_set_must_hold_the_training_objects(tmp_path, folders, capsys):
     with pytest.raises(SystemExit):
         reproduce.main(["--preset", "smoke", "--novel", str(lone)])
     assert "lacks objects of the training set" in capsys.readouterr().err
+
+
+def test_compile_counter_counts_the_programs_compiled_inside_it():
+    """Provenance's `compiles` (runs.CompileCounter): one per program compiled (or read from
+    the persistent cache) in the block, none for a program already compiled."""
+    f = jax.jit(lambda x: x * 3 + 1)  # a new function: nothing of it compiled yet
+    x3, x4 = jnp.ones(3), jnp.ones(4)  # (made outside: making them compiles programs too)
+    with runs.CompileCounter() as c:
+        f(x3)
+        f(x3)  # the same program
+        f(x4)  # another shape: a second program
+    s = c.summary()
+    assert s["count"] == 2 and [(t["fun"], t["count"]) for t in s["top"]] == [
+        ("jit(<lambda>)", 2)]
+    with runs.CompileCounter() as again:
+        f(x3)
+    assert again.summary()["count"] == 0 and again.summary()["top"] == []
