@@ -38,4 +38,4 @@ def test_a_centred_cube_label_grasps_and_shapes(env):
     assert success.shape == used.shape == (2, valid.shape[1])
     assert not np.any(used & ~valid[[0, 2]])  # only the blocks' own labels are used
     assert success[0, 0] == 1.0  # grasping a lone cube at its centre lifts it
-    assert np.all(success[~used] >= 0)
+    assert np.isin(success, (0.0, 1.0)).all()  # every label grasped: a 0/1 reward each
