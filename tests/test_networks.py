@@ -1,13 +1,15 @@
 """Network shapes and parameter counts; the critics' grasp-aligned views."""
 
+import json
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wce_mjx import networks
+from wce_mjx import layers, networks
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, NetworkConfig
 from wce_mjx.networks import make_networks, param_count
 
@@ -81,7 +83,7 @@ def test_conv_same_gradients_equal_autodiff(size, k, s, c):
     lax.conv_general_dilated, for odd and even sizes, strides 1-3 and even kernels."""
     import numpy as np
 
-    from wce_mjx.networks import conv_same
+    from wce_mjx.layers import conv_same
 
     def ref(x, w):
         return jax.lax.conv_general_dilated(x, w, (s, s), "SAME",
@@ -146,7 +148,7 @@ def _crop(env, block_pose, grasp_pose, px=20):
     obs = world.observe(world.reset(jax.random.PRNGKey(0), 5, jnp.asarray(block_pose,
                                                                          jnp.float32)))
     a = pose_to_action(jnp.asarray(grasp_pose, jnp.float32), env)
-    return np.asarray(networks.glimpse(obs, a, env, px, 0.24, 0.05))
+    return np.asarray(layers.glimpse(obs, a, env, px, 0.24, 0.05))
 
 
 def test_glimpse_moves_and_turns_with_the_scene():
@@ -181,7 +183,7 @@ def test_glimpse_critic_gradient_reaches_the_action():
 def test_bilinear_matches_pixels_and_interpolates():
     img = jnp.arange(5 * 6 * 2, dtype=jnp.float32).reshape(5, 6, 2)
     rc = jnp.array([[2.0, 3.0], [2.5, 3.0], [1.0, 4.25], [-3.0, 1.0]])
-    got = np.asarray(networks.bilinear(img, rc))
+    got = np.asarray(layers.bilinear(img, rc))
     np.testing.assert_allclose(got[0], img[2, 3])
     np.testing.assert_allclose(got[1], (img[2, 3] + img[3, 3]) / 2)
     np.testing.assert_allclose(got[2], 0.75 * img[1, 4] + 0.25 * img[1, 5])
@@ -192,7 +194,7 @@ def test_coord_actor_and_fmap_critic():
     """The CoordConv actor sees 2 more input channels (the pixel's action coordinates, +-1 at
     the workspace edges); the fmap critic's features are its conv map, shared across actions."""
     env = EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24))
-    xy = networks.action_coords(env)
+    xy = layers.action_coords(env)
     half = env.workspace_half / (math.tan(math.radians(12)) * env.camera.height)
     np.testing.assert_allclose(xy[0, -1], [(31.5 / 16 - 1) / half, (1 - 0.5 / 16) / half],
                                rtol=1e-5)
@@ -214,8 +216,8 @@ def test_spatial_actor_reads_out_where_its_features_are():
     lies inside the map's coordinate range, and a channel that fires at one spot alone (a
     sharp softmax) reads out that spot's coordinates."""
     env = EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24))
-    xy = networks.action_coords(env)
-    cells = networks.map_coords(env, 2)
+    xy = layers.action_coords(env)
+    cells = layers.map_coords(env, 2)
     assert cells.shape == (16, 16, 2)
     np.testing.assert_allclose(cells[3, 5], xy[6:8, 10:12].mean(axis=(0, 1)), rtol=1e-6)
     cfg = NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,), actor="spatial",
@@ -242,3 +244,97 @@ def test_spatial_actor_reads_out_where_its_features_are():
     assert nets.actor(actor, obs).shape == (5, 3)
     with pytest.raises(ValueError, match="need"):
         make_networks(cfg, (32, 32, 4), 3)  # no env: it cannot place its keypoints
+
+
+
+def test_networks_come_by_name():
+    """The registries hold the names configs validate against; a registered constructor gets
+    the NetworkConfig fields and context it names, and make_networks builds it."""
+    from wce_mjx import config
+
+    assert tuple(networks.ACTORS) == config.ACTORS
+    assert tuple(networks.CRITICS) == config.CRITICS
+    with pytest.raises(TypeError, match="keyword-only"):
+        networks.actor("bad")(lambda hidden: None)  # positional
+    with pytest.raises(TypeError, match="widths"):
+        networks.critic("bad")(lambda *, widths: None)  # not a NetworkConfig field
+    assert "bad" not in networks.ACTORS and "bad" not in networks.CRITICS
+    seen = {}
+
+    def tiny(*, action_dim, hidden, dtype):
+        seen.update(action_dim=action_dim, hidden=hidden, dtype=dtype)
+        return networks.Parts(layers.FlatTrunk(), layers.MLPHead(hidden, action_dim))
+
+    networks.ACTORS["tiny"] = tiny
+    try:
+        nets = make_networks(NetworkConfig(critic="paper", actor="tiny", hidden=(5,)), (4,), 2,
+                             env=EnvConfig())
+    finally:
+        del networks.ACTORS["tiny"]
+    assert seen == {"action_dim": 2, "hidden": (5,), "dtype": jnp.float32}
+    actor, _ = nets.init(jax.random.PRNGKey(0))
+    assert nets.actor(actor, jnp.zeros((3, 4))).shape == (3, 2)
+    with pytest.raises(ValueError, match="net.actor: unknown 'tiny'"):
+        make_networks(NetworkConfig(actor="tiny"), (32, 32, 4), 3, env=ENV32)
+
+
+ENV32 = EnvConfig(camera=CameraConfig(image_size=32))
+SMALL = dict(channels=(4, 4), kernels=(5, 3), hidden=(8, 6), fmap_strides=(1, 2), crop_px=12,
+             patch_px=5)
+# every actor and critic, each stride setting, bfloat16 / xla, vector observations, the default
+INIT_CASES = {"default": None, "vector": None,
+              "paper/paper": dict(stride=1, actor_strides=(2, 1), compute_dtype="bfloat16",
+                                  conv_grad="xla"),
+              "paper/coord": dict(actor="coord"),
+              "glimpse/coord": dict(critic="glimpse", actor="coord", actor_strides=(1, 2)),
+              "fmap/spatial": dict(critic="fmap", actor="spatial")}
+INIT_REFERENCE = Path(__file__).parent / "data" / "init_params.json"
+
+
+def init_summary(name: str) -> dict[str, list]:
+    """{"actor"/"critic": [[path, shape, dtype, sum, sum of squares, projection], ...]} of
+    `nets.init(PRNGKey(7))` for INIT_CASES[name]; the projection is the leaf's dot product
+    with fixed normal weights, so a change of any value (or of their order) shows."""
+    if name == "vector":
+        nets = make_networks(NetworkConfig(critic="paper", hidden=(8, 6)), (3,), 1, "value")
+    elif name == "default":
+        nets = make_networks(NetworkConfig(), (32, 32, 4), 3, env=ENV32)
+    else:
+        cfg = NetworkConfig(**{**SMALL, "critic": "paper", **INIT_CASES[name]})
+        nets = make_networks(cfg, (32, 32, 4), 3, env=ENV32)
+    out = {}
+    for which, tree in zip(("actor", "critic"), jax.jit(nets.init)(jax.random.PRNGKey(7)),
+                           strict=True):
+        rows = []
+        for path, x in jax.tree_util.tree_leaves_with_path(tree):
+            dtype, x = str(np.asarray(x).dtype), np.asarray(x, np.float64)
+            w = np.random.default_rng(x.size).standard_normal(x.size)
+            rows.append([jax.tree_util.keystr(path), list(x.shape), dtype, float(x.sum()),
+                         float((x ** 2).sum()), float(x.ravel() @ w)])
+        out[which] = rows
+    return out
+
+
+@pytest.mark.parametrize("name", list(INIT_CASES))
+def test_initial_parameters_are_the_recorded_ones(name):
+    """Same key, same parameters as recorded at 231fb97 (before the networks came from a
+    registry; `python tests/test_networks.py` rewrites the record): leaf names, shapes and
+    dtypes exactly (saved runs load by them), values to float rounding (compile flags may
+    change the last bits)."""
+    want = json.loads(INIT_REFERENCE.read_text())[name]
+    got = init_summary(name)
+    for which in ("actor", "critic"):
+        assert [r[:3] for r in got[which]] == [r[:3] for r in want[which]], which
+        np.testing.assert_allclose(np.array([r[3:] for r in got[which]]),
+                                   np.array([r[3:] for r in want[which]]), rtol=1e-5,
+                                   atol=1e-5, err_msg=which)
+
+
+if __name__ == "__main__":
+    INIT_REFERENCE.parent.mkdir(exist_ok=True)
+    cases = {n: init_summary(n) for n in INIT_CASES}
+    INIT_REFERENCE.write_text("{\n" + ",\n".join(  # one leaf a line
+        f"{json.dumps(n)}: {{" + ", ".join(
+            f"{json.dumps(w)}: [\n  " + ",\n  ".join(json.dumps(r) for r in rows) + "]"
+            for w, rows in c.items()) + "}" for n, c in cases.items()) + "\n}\n")
+    print(f"wrote {INIT_REFERENCE}")

@@ -445,9 +445,7 @@ class Reproduction:
         ev = self.evaluation()
         out = self.plan.out
         critic0 = jax.tree_util.tree_map(lambda x: x[0], ev.params["critic"])
-        test = ev.env.objects.split_ids("test")
-        info = {"fig1": figures.fig1(ev.env, ev.nets, critic0, out / "fig1_q_map.png",
-                                     test[0] if test else ev.env.block_ids[0]),
+        info = {"fig1": figures.fig1(ev.env, ev.nets, critic0, out / "fig1_q_map.png"),
                 "fig2": figures.fig2(out / "fig2_ce_vs_wce.png"),
                 "curves": figures.training_curves(ev.kept, out / "training_curves.png")}
         (out / "figures.json").write_text(json.dumps(info, indent=2))
