@@ -254,3 +254,17 @@ def test_evaluator_store_keeps_chunks_and_skips_them(tmp_path):
     evaluator.chunked(fn, 10, 4, x, store=fresh.scope("double"))
     assert seen == ["double, items 0-4 of 10", "double, items 4-8 of 10",
                     "double, items 8-10 of 10"]
+
+
+def test_table1_of_a_set_without_the_catalogs_splits():
+    """A set of novel objects alone (assets/validation.json) gets its own column only."""
+    from wce_mjx import blocks
+
+    objs = blocks.load(blocks.ASSET.parent / "validation.json")
+    ids = np.repeat(np.array(objs.ids), 3)
+    r = {"_block_ids": ids, "DDPG": np.ones((1, len(ids))),
+         "DDPG-WCE": np.zeros((1, len(ids)))}
+    md = report.table1_markdown(stats.summarise(r, objs), {"episodes": 100, "seeds": 1})
+    assert "| Approach | Novel (ours) | Novel paired vs DDPG-WCE |" in md
+    assert "| DDPG | 100.00 +- 0.00% [100.0, 100.0] | WCE-only 0, DDPG-only 24, p = 1.19e-07 |" in md
+    assert "Train (paper)" not in md

@@ -81,46 +81,59 @@ def unfinished_note(meta: dict[str, Any]) -> list[str]:
 
 def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     """Table I as markdown: ours beside the paper's, per split, with the paired tests
-    (`summary` from `stats.summarise`, `meta` from `meta_for`)."""
+    (`summary` from `stats.summarise`, `meta` from `meta_for`). The paper's columns come with
+    the catalog's splits (train and test); a set without them (e.g. novel objects alone)
+    gets its own splits' columns only."""
+    splits = summary["splits"]
+    paper_cols = "train" in splits and "test" in splits
+    head = ["| Approach |", "|---|"]
+    if paper_cols:
+        head[0] += " Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
+        head[0] += "Test paired vs DDPG-WCE |"
+        head[1] += "---|---|---|---|---|"
+    extra = [sp for sp in splits if sp not in ("train", "test") or not paper_cols]
+    for sp in extra:  # e.g. novel objects: their own column and pairing, after the paper's
+        head[0] += f" {sp.capitalize()} (ours) | {sp.capitalize()} paired vs DDPG-WCE |"
+        head[1] += "---|---|"
     lines = [f"# Table I: success rates ({meta.get('run', '')})", "",
              f"{_seeds(meta)}, {meta.get('episodes', '?')} episodes per block "
              f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}.",
              "Ours: mean over seeds +- the paper's 95% interval 1.96 sqrt(p(1-p)/n) (n = episodes "
              "of the split for one seed); [min, max] over seeds. Paired: exact McNemar test of "
              "DDPG-WCE against the approach, all seeds' episodes.", "", *unfinished_note(meta),
-             "| Approach | Train (ours) | Test (ours) | Train (paper) | Test (paper) | "
-             "Test paired vs DDPG-WCE |", "|---|---|---|---|---|---|"]
-    novel = summary["splits"].get("novel")
-    if novel:  # a set with novel objects: their own column and pairing, after the paper's
-        lines[-2] += " Novel (ours) | Novel paired vs DDPG-WCE |"
-        lines[-1] += "---|---|"
+             *head]
     episodes = meta.get("episodes")
     if isinstance(episodes, int) and episodes < FEW_EPISODES:
         lines[3:3] = [f"**{episodes} episodes per block: a smoke test, not a result.** One "
                       f"block's 95% interval at 50% success is +-"
                       f"{100 * stats.ci95(0.5, episodes):.0f} points; compare with the paper only "
                       f"at its 100 episodes per block.", ""]
-    tr, te = summary["splits"]["train"], summary["splits"]["test"]
-    fewer = {a: r["seeds"] for a, r in tr.items() if r["seeds"] != meta.get("seeds", r["seeds"])}
+    first = next(iter(splits.values()))
+    fewer = {a: r["seeds"] for a, r in first.items()
+             if r["seeds"] != meta.get("seeds", r["seeds"])}
     if fewer:
         lines.insert(4, "Seeds per approach where fewer: " + ", ".join(
             f"{a} {n} (paired over those)" for a, n in fewer.items()) + ".")
-    for a in tr:
-        def cell(r):
-            return (f"{100 * r['seed_mean']:.2f} +- {100 * r['ci95']:.2f}% "
-                    f"[{100 * r['seed_min']:.1f}, {100 * r['seed_max']:.1f}]")
-        paper = PAPER_TABLE1.get(a)
-        pp = (f"{paper[0]:.2f} +- {paper[1]:.2f}%", f"{paper[2]:.2f} +- {paper[3]:.2f}%") \
-            if paper else ("", "")
-        pt = te[a].get("paired_vs_DDPG-WCE")
-        ptxt = (f"WCE-only {pt['b_only']}, {a}-only {pt['a_only']}, p = {pt['p_value']:.3g}"
+
+    def cell(r: dict[str, Any]) -> str:
+        return (f"{100 * r['seed_mean']:.2f} +- {100 * r['ci95']:.2f}% "
+                f"[{100 * r['seed_min']:.1f}, {100 * r['seed_max']:.1f}]")
+
+    def paired(a: str, r: dict[str, Any]) -> str:
+        pt = r.get("paired_vs_DDPG-WCE")
+        return (f"WCE-only {pt['b_only']}, {a}-only {pt['a_only']}, p = {pt['p_value']:.3g}"
                 if pt else "")
-        row = f"| {a} | {cell(tr[a])} | {cell(te[a])} | {pp[0]} | {pp[1]} | {ptxt} |"
-        if novel:
-            pn = novel[a].get("paired_vs_DDPG-WCE")
-            row += (f" {cell(novel[a])} | " + (f"WCE-only {pn['b_only']}, {a}-only "
-                                                f"{pn['a_only']}, p = {pn['p_value']:.3g}"
-                                                if pn else "") + " |")
+
+    for a in first:
+        row = f"| {a} |"
+        if paper_cols:
+            tr, te = splits["train"][a], splits["test"][a]
+            paper = PAPER_TABLE1.get(a)
+            pp = (f"{paper[0]:.2f} +- {paper[1]:.2f}%", f"{paper[2]:.2f} +- {paper[3]:.2f}%") \
+                if paper else ("", "")
+            row += f" {cell(tr)} | {cell(te)} | {pp[0]} | {pp[1]} | {paired(a, te)} |"
+        for sp in extra:
+            row += f" {cell(splits[sp][a])} | {paired(a, splits[sp][a])} |"
         lines.append(row)
     return "\n".join(lines) + "\n"
 
@@ -134,7 +147,7 @@ def ablation_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
              f"{meta['card']}; commit: {meta['commit']}.", "", *unfinished_note(meta),
              "| Variant | " + " | ".join(s.capitalize() for s in summary["splits"]) + " |",
              "|---|" + "---|" * len(summary["splits"])]
-    for v in summary["splits"]["train"]:
+    for v in next(iter(summary["splits"].values())):
         cells = [f"{100 * s[v]['seed_mean']:.2f} +- {100 * s[v]['ci95']:.2f}%"
                  for s in summary["splits"].values()]
         lines.append(f"| {ABLATION_LABELS.get(v, v)} | " + " | ".join(cells) + " |")
