@@ -162,6 +162,11 @@ class NetworkConfig:
     # weight-gradient convolutions XLA:CPU runs ~8x slower inside lax.scan/while loops
     # (jax-ml/jax#12868), i.e. inside every training chunk. Same values either way.
     conv_grad: str = "explicit"
+    # K critics (not in the paper: 1): independently initialised members of the chosen critic,
+    # their parameters stacked on a leading [K] axis, trained on the same minibatches (each
+    # member on its own `ddpg.critic_bootstrap` share of it); Q is their mean, and a search
+    # can score mean - kappa * std over them (`SearchConfig.kappa`, approach DDPG-WCE-LCB)
+    critic_ensemble: int = 1
 
     def validate(self, prefix: str = "net") -> None:
         _check(len(self.channels) == len(self.kernels) and len(self.channels) >= 1,
@@ -190,6 +195,9 @@ class NetworkConfig:
                f"must be one stride >= 1 per conv layer ({len(self.channels)}), "
                f"got {self.fmap_strides}")
         _check(self.patch_px >= 1, f"{prefix}.patch_px", f"must be >= 1, got {self.patch_px}")
+        _check(isinstance(self.critic_ensemble, int) and 1 <= self.critic_ensemble <= 32,
+               f"{prefix}.critic_ensemble",
+               f"must be an int in 1..32, got {self.critic_ensemble!r}")
         _check(not self.actor_strides or (len(self.actor_strides) == len(self.channels)
                                           and all(s >= 1 for s in self.actor_strides)),
                f"{prefix}.actor_strides",
@@ -213,6 +221,14 @@ class SearchConfig:
     weighted: bool = True  # weighted elite statistics (else equal weights)
     record_best: bool = True  # return the best action seen (else the last elite mean)
     var_floor: float = 1e-6  # sigma^2 is floored at this after every update
+    # not in the paper (0 = the paper's search): with an ensemble critic, every sample is
+    # scored by mean - kappa * std of its members' Q (a lower confidence bound); with one
+    # critic std is 0
+    kappa: float = 0.0
+    # not in the paper (0 = off): keep the start (the actor's action) unless the searched
+    # action's mean - anchor_kappa * std beats the start's (the search must be confidently
+    # better than the actor)
+    anchor_kappa: float = 0.0
 
     def validate(self, prefix: str = "search") -> None:
         for name in ("iterations", "population", "elites"):
@@ -232,6 +248,10 @@ class SearchConfig:
                f"must be > 0, got {self.temperature}")
         _check(self.var_floor >= 0 and math.isfinite(self.var_floor), f"{prefix}.var_floor",
                f"must be finite and >= 0, got {self.var_floor}")
+        for name in ("kappa", "anchor_kappa"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), f"{prefix}.{name}",
+                   f"must be finite and >= 0, got {v}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -289,6 +309,10 @@ class DDPGConfig:
     # learning check's winner (docs/results.md); tasks without an image need 0.
     actor_shift_m: float = 0.08
     critic_shift_m: float = 0.0
+    # with net.critic_ensemble K > 1: the chance that a member trains on a minibatch sample
+    # (a fresh Bernoulli mask per member and update; 1 = every member on every sample, the
+    # members then differ by their initialisation alone)
+    critic_bootstrap: float = 1.0
 
     def validate(self, prefix: str = "ddpg") -> None:
         _check(self.actor_objective in ("logit", "probability"), f"{prefix}.actor_objective",
@@ -302,6 +326,8 @@ class DDPGConfig:
         _check(self.distill_weight >= 0 and math.isfinite(self.distill_weight),
                f"{prefix}.distill_weight", f"must be finite and >= 0, got {self.distill_weight}")
         self.train_search.validate(f"{prefix}.train_search")
+        _check(0 < self.critic_bootstrap <= 1, f"{prefix}.critic_bootstrap",
+               f"must be in (0, 1], got {self.critic_bootstrap}")
         for name in ("actor_shift_m", "critic_shift_m"):
             v = getattr(self, name)
             _check(v >= 0 and math.isfinite(v), f"{prefix}.{name}",
@@ -445,6 +471,11 @@ class EvalConfig:
     search_chunk: int = 2048  # states per search call (bounds device memory)
     grasp_chunk: int = 16_384  # worlds per grasp call
     search: SearchConfig = SearchConfig()  # R, N, M, sigma^2, T shared by CE / DDPG-CE / WCE
+    # approach DDPG-WCE-LCB (not in the paper; its own row): DDPG-WCE scoring samples by
+    # mean - lcb_kappa * std over an ensemble critic's members, and keeping the actor's action
+    # unless the searched one's mean - lcb_anchor * std beats it (0 = no such gate)
+    lcb_kappa: float = 1.0
+    lcb_anchor: float = 0.0
 
     def validate(self, prefix: str = "") -> None:
         p = (prefix + ".") if prefix else ""
@@ -452,3 +483,6 @@ class EvalConfig:
         _check(self.search_chunk >= 1, f"{p}search_chunk", "must be >= 1")
         _check(self.grasp_chunk >= 1, f"{p}grasp_chunk", "must be >= 1")
         self.search.validate(f"{p}search")
+        for name in ("lcb_kappa", "lcb_anchor"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), f"{p}{name}", f"must be finite and >= 0, got {v}")

@@ -176,17 +176,24 @@ def td_target(nets: Networks, agent: AgentState, batch: Transition) -> jax.Array
 
 
 def critic_loss(critic: Params, nets: Networks, batch: Transition, y: jax.Array,
-                weights: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+                weights: jax.Array, mask: jax.Array | None = None
+                ) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
     """Importance-weighted BCE on the logit (probability critic) or squared error (value
-    critic) against targets y [B] -> (loss, (q [B], td error y - q [B]))."""
+    critic) against targets y [B] -> (loss, (q [B], td error y - q [B])). An ensemble's
+    members each get their own loss, on the samples of its row of `mask` [K, B] (bootstrap;
+    None: all), summed over members and averaged over the batch; q is the members' mean."""
     h = nets.features(critic, batch.obs)
-    logit = nets.q_logit_from_features(critic, h, batch.action)
+    logit = nets.q_logit_from_features(critic, h, batch.action)  # [B] or [K, B]
     if nets.critic_output == "probability":
         per_sample = optax.sigmoid_binary_cross_entropy(logit, y)
     else:
         per_sample = jnp.square(logit - y)
     q = nets.output(logit)
-    return jnp.mean(weights * per_sample), (q, y - q)
+    if nets.ensemble == 1:
+        return jnp.mean(weights * per_sample), (q, y - q)
+    w = weights if mask is None else weights * mask
+    q = jnp.mean(q, axis=0)
+    return jnp.sum(jnp.mean(w * per_sample, axis=-1)), (q, y - q)
 
 
 def distill_loss(action: jax.Array, target: jax.Array,
@@ -204,7 +211,8 @@ def actor_loss(actor: Params, critic: Params, nets: Networks, cfg: DDPGConfig, o
     ("logit"), or of its value (a value critic), at the actor's action, plus
     cfg.actor_preact_l2 * mean |u|^2 (u the actor's pre-tanh output); with a `target` action
     [B, d] (search in training), plus cfg.distill_weight * distill_loss. The critic's trunk
-    gets no gradient; dQ/da reaches the actor through the action alone."""
+    gets no gradient; dQ/da reaches the actor through the action alone. An ensemble's
+    members are averaged (the mean over members and batch)."""
     u = nets.actor_preactivation(actor, obs)
     a = jnp.tanh(u)
     h = jax.lax.stop_gradient(nets.features(critic, obs))
@@ -241,8 +249,17 @@ class Trainer:
         return td_target(self.nets, agent, batch)
 
     def critic_loss(self, critic: Params, batch: Transition, y: jax.Array,
-                    weights: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
-        return critic_loss(critic, self.nets, batch, y, weights)
+                    weights: jax.Array, mask: jax.Array | None = None
+                    ) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+        return critic_loss(critic, self.nets, batch, y, weights, mask)
+
+    def bootstrap_mask(self, key: chex.PRNGKey, batch_size: int) -> jax.Array | None:
+        """Each ensemble member's minibatch samples, float [K, B] (1 = trains on it), or None
+        (one critic, or critic_bootstrap 1: every member on every sample)."""
+        if self.nets.ensemble == 1 or self.cfg.critic_bootstrap >= 1.0:
+            return None
+        return jax.random.bernoulli(key, self.cfg.critic_bootstrap,
+                                    (self.nets.ensemble, batch_size)).astype(jnp.float32)
 
     def actor_loss(self, actor: Params, critic: Params, obs: jax.Array,
                    target: jax.Array | None = None) -> jax.Array:
@@ -274,8 +291,9 @@ class Trainer:
             obs_c, act_c = self.task.augment(jax.random.fold_in(key, 2), batch.obs,
                                              batch.action, cfg.critic_shift_m)
             c_batch = batch.replace(obs=obs_c, action=act_c)
+        mask = self.bootstrap_mask(jax.random.fold_in(key, 4), cfg.batch_size)
         (c_loss, (q, td)), c_grad = jax.value_and_grad(self.critic_loss, has_aux=True)(
-            agent.critic, c_batch, y, weights)
+            agent.critic, c_batch, y, weights, mask)
         c_upd, critic_opt = self.critic_tx.update(c_grad, agent.critic_opt, agent.critic)
         critic = optax.apply_updates(agent.critic, c_upd)
         obs_a = batch.obs

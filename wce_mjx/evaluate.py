@@ -27,9 +27,10 @@ from tqdm import tqdm
 from wce_mjx import blocks, cli, params, report, runs, sharding, stats
 from wce_mjx.config import ConfigError, EvalConfig
 from wce_mjx.env import GraspEnv
-from wce_mjx.evaluator import SEARCH_SWITCHES, Evaluator, make_episodes
+from wce_mjx.evaluator import LCB, SEARCHES, Evaluator, make_episodes
 
 APPROACHES = tuple(report.PAPER_TABLE1)  # Table I's approaches, in the paper's order
+BEYOND = (LCB,)  # rows beyond the paper's, after them (LCB: for an ensemble critic)
 # the search switches are set per approach / variant, so no command takes them as flags
 EVAL_SKIP = ("search.actor_init", "search.weighted", "search.record_best")
 
@@ -41,8 +42,8 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
     is split over `devices` devices (default: all). `cfg` is trusted to be valid
     (`EvalConfig.validate`; the command line validates its own)."""
     for a in approaches:
-        if a not in APPROACHES and a not in SEARCH_SWITCHES:
-            known = list(dict.fromkeys(APPROACHES + tuple(SEARCH_SWITCHES)))
+        if a not in APPROACHES and a not in SEARCHES:
+            known = list(dict.fromkeys(APPROACHES + tuple(SEARCHES)))
             raise ConfigError(f"approaches: unknown approach {a!r}; known: {known}")
     ev = Evaluator(env, nets, params, cfg, sharding.mesh_for(devices))
     episodes = make_episodes(env, cfg)
@@ -66,6 +67,11 @@ def load(run: str | Path | tuple[Path, ...], objects: str | None = None
         blocks.load(objects)  # a bad set file fails here, before any compile
         env_cfg = dataclasses.replace(env_cfg, objects=objects)
     return GraspEnv(env_cfg), loaded["nets"], loaded, run_dirs
+
+
+def table_approaches(nets: Any) -> tuple[str, ...]:
+    """Table I's rows for these networks: the paper's, and LCB for an ensemble critic."""
+    return APPROACHES + (BEYOND if nets.ensemble > 1 else ())
 
 
 def out_dir(args: argparse.Namespace, run_dirs: tuple[Path, ...]) -> Path:
@@ -107,18 +113,21 @@ def main(argv: list[str] | None = None) -> int:
         "of one experiment, their seeds together) on every object of its set (the paper's "
         "18 blocks, or --blocks) (Table I); writes experiments/results/<run>/table1.{md,json}, "
         "table1_per_block.csv and table1_outcomes.npz (per-episode outcomes).")
-    cmd.add("--approaches", default=",".join(APPROACHES),
-            help=f"comma-separated subset of {','.join(APPROACHES)}")
+    cmd.add("--approaches", default=None,
+            help=f"comma-separated subset of {','.join(APPROACHES + BEYOND)} (default: the "
+                 f"paper's, and {LCB} for a run whose critic is an ensemble)")
     return cmd.run(_main, argv)
 
 
 def _main(args: argparse.Namespace) -> int:
-    approaches = tuple(a for a in args.approaches.split(",") if a)
-    bad = [a for a in approaches if a not in APPROACHES]
-    if bad or not approaches:
-        raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES)}")
+    given = None if args.approaches is None else tuple(
+        a for a in args.approaches.split(",") if a)
+    bad = [a for a in given or () if a not in APPROACHES + BEYOND]
+    if given is not None and (bad or not given):
+        raise ConfigError(f"--approaches: unknown {bad}; known: {list(APPROACHES + BEYOND)}")
     cfg, (env, nets, params, run_dirs) = parse_run(args)
-    if "sl" not in params and "SL" in approaches and args.approaches == ",".join(APPROACHES):
+    approaches = given or table_approaches(nets)
+    if "sl" not in params and "SL" in approaches and given is None:
         print(f"warning: {runs.runs_name(run_dirs)} has no SL parameters (train_sl=false, or "
               f"the run stopped before SL); evaluating the other approaches", file=sys.stderr)
         approaches = tuple(a for a in approaches if a != "SL")

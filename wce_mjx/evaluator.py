@@ -29,13 +29,20 @@ from wce_mjx.networks import Networks
 from wce_mjx.task import GraspTask
 
 SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
+LCB = "DDPG-WCE-LCB"  # not in the paper: DDPG-WCE scoring an ensemble's lower bound
+SEARCHES = (*SEARCH_SWITCHES, LCB)
 
 
-def search_config(base: SearchConfig, name: str) -> SearchConfig:
-    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of preset `name`."""
-    p = search.PRESETS[name]
+def search_config(base: SearchConfig, name: str, cfg: EvalConfig | None = None
+                  ) -> SearchConfig:
+    """The search settings of `base` (R, N, M, sigma^2, T) with the switches of preset `name`
+    (the paper's searches: no lower bound, no anchor), or for LCB DDPG-WCE's switches with
+    `cfg`'s lcb_kappa and lcb_anchor."""
+    p = search.PRESETS["DDPG-WCE" if name == LCB else name]
+    kappa, anchor = (0.0, 0.0) if name != LCB else (
+        (cfg or EvalConfig()).lcb_kappa, (cfg or EvalConfig()).lcb_anchor)
     return dataclasses.replace(base, actor_init=p.actor_init, weighted=p.weighted,
-                               record_best=p.record_best)
+                               record_best=p.record_best, kappa=kappa, anchor_kappa=anchor)
 
 
 # ----------------------------------------------------------------------------- episodes
@@ -247,7 +254,7 @@ class Evaluator:
                              self._scope(store, "actions/DDPG", actor_p, None))
         if approach == "DDPG":
             return actor
-        scfg = search_config(cfg.search, approach)
+        scfg = search_config(cfg.search, approach, cfg)
         key = jax.random.PRNGKey(cfg.search_seed)
         out = []
         for s in range(actor.shape[0]):

@@ -50,9 +50,7 @@ def q_map(nets: Any, critic: Any, obs: jax.Array, grid: int = 64, yaws: int = 16
 
     @jax.jit
     def f(critic, obs, a):
-        h = nets.features(critic, obs[None])[0]
-        z = nets.head_pre(critic, h)
-        return nets.q_from_pre(critic, z, a)
+        return nets.q_per_state(critic, obs[None], a[None])[0]
 
     q = np.asarray(f(critic, obs, a)).reshape(grid, grid, yaws)
     return q.max(-1), np.asarray(ws)[q.argmax(-1)]

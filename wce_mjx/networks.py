@@ -39,6 +39,14 @@ Critic output kinds:
 
 Parameters: `{"trunk": ..., "head": ...}` dicts of arrays (the glimpse critic has no
 "trunk"), so `jax.vmap` over a leading seed axis works on them directly.
+
+An ensemble critic (`NetworkConfig.critic_ensemble` K > 1, not in the paper): K independently
+initialised members of the chosen critic, their parameters stacked on a leading [K] axis.
+`critic` is the members' mean Q and `critic_members` their Q [K, ...]; the split functions
+(features, head_pre, q_from_pre, q_logit_from_features, q_from_features) then return a
+leading [K] axis, one row per member (features without parameters, the glimpse critic's
+image, are shared and have none). With K = 1 nothing is stacked and every function is the
+single critic's.
 """
 
 from __future__ import annotations
@@ -94,22 +102,43 @@ class Networks:
     critic_trunk: nn.Module
     critic_head: nn.Module  # with methods pre(h) and post(z, a)
     feature_ndim: int = 1  # trailing axes of one state's features (1: [F]; 3: image or map)
+    ensemble: int = 1  # K critic members (NetworkConfig.critic_ensemble), stacked if K > 1
 
     def init(self, key: chex.PRNGKey) -> tuple[Params, Params]:
-        """Fresh (actor_params, critic_params) for one agent."""
+        """Fresh (actor_params, critic_params) for one agent (an ensemble's members from
+        K splits of the critic's keys)."""
         ka, kb, kc, kd = jax.random.split(key, 4)
         obs = jnp.zeros((1, *self.obs_shape), jnp.uint8 if len(self.obs_shape) == 3
                         else jnp.float32)
         actor_trunk = self.trunk.init(ka, obs)
         h_actor = self.trunk.apply(actor_trunk, obs)
         actor = {"trunk": actor_trunk, "head": self.actor_head.init(kb, h_actor)}
-        critic_trunk = self.critic_trunk.init(kc, obs)
-        h = self.critic_trunk.apply(critic_trunk, obs)
-        a = jnp.zeros((1, self.action_dim), jnp.float32)
-        critic = {"head": self.critic_head.init(kd, h, a)}
-        if jax.tree_util.tree_leaves(critic_trunk):  # the glimpse critic has no trunk
-            critic = {"trunk": critic_trunk, **critic}
-        return actor, critic
+
+        def one_critic(kc: chex.PRNGKey, kd: chex.PRNGKey) -> Params:
+            critic_trunk = self.critic_trunk.init(kc, obs)
+            h = self.critic_trunk.apply(critic_trunk, obs)
+            a = jnp.zeros((1, self.action_dim), jnp.float32)
+            critic = {"head": self.critic_head.init(kd, h, a)}
+            if jax.tree_util.tree_leaves(critic_trunk):  # the glimpse critic has no trunk
+                critic = {"trunk": critic_trunk, **critic}
+            return critic
+
+        if self.ensemble == 1:
+            return actor, one_critic(kc, kd)
+        return actor, jax.vmap(one_critic)(jax.random.split(kc, self.ensemble),
+                                           jax.random.split(kd, self.ensemble))
+
+    def _members(self, fn: Callable[..., jax.Array], params: Params, *args: jax.Array,
+                 mapped: tuple[bool, ...]) -> jax.Array:
+        """fn(params, *args) for one critic; for an ensemble, vmapped over the members'
+        params and the args marked `mapped` (those with a leading member axis)."""
+        if self.ensemble == 1:
+            return fn(params, *args)
+        return jax.vmap(fn, in_axes=(0, *(0 if m else None for m in mapped)))(params, *args)
+
+    def member_features(self, params: Params) -> bool:
+        """Whether an ensemble's features carry a member axis (its trunk has parameters)."""
+        return self.ensemble > 1 and "trunk" in params
 
     def check_params(self, params: Params, which: str) -> None:
         """ValueError naming `which` ('actor_params'/'critic_params') unless `params` has the
@@ -133,11 +162,15 @@ class Networks:
         return jnp.tanh(self.actor_preactivation(params, obs))
 
     def features(self, params: Params, obs: jax.Array) -> jax.Array:
+        if self.member_features(params):
+            return jax.vmap(lambda p: self.critic_trunk.apply(p["trunk"], obs))(params)
         return self.critic_trunk.apply(params.get("trunk", {}), obs)
 
     def q_logit_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
-        chex.assert_equal(h.shape[:h.ndim - self.feature_ndim], a.shape[:-1])
-        return self.critic_head.apply(params["head"], h, a)[..., 0]
+        def one(p: Params, h: jax.Array) -> jax.Array:
+            chex.assert_equal(h.shape[:h.ndim - self.feature_ndim], a.shape[:-1])
+            return self.critic_head.apply(p["head"], h, a)[..., 0]
+        return self._members(one, params, h, mapped=(self.member_features(params),))
 
     def output(self, logit: jax.Array) -> jax.Array:
         """Map the head's raw output to Q (sigmoid for probabilities, identity for values)."""
@@ -146,16 +179,38 @@ class Networks:
     def q_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
         return self.output(self.q_logit_from_features(params, h, a))
 
+    def critic_members(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
+        """Q of every member, [K, ...] (K = 1 for a single critic)."""
+        q = self.q_from_features(params, self.features(params, obs), a)
+        return q[None] if self.ensemble == 1 else q
+
     def critic(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
-        return self.q_from_features(params, self.features(params, obs), a)
+        """Q [...]: the critic's, or an ensemble's mean over its members."""
+        q = self.q_from_features(params, self.features(params, obs), a)
+        return q if self.ensemble == 1 else jnp.mean(q, axis=0)
 
     def head_pre(self, params: Params, h: jax.Array) -> jax.Array:
-        return self.critic_head.apply(params["head"], h, method=type(self.critic_head).pre)
+        def one(p: Params, h: jax.Array) -> jax.Array:
+            return self.critic_head.apply(p["head"], h, method=type(self.critic_head).pre)
+        return self._members(one, params, h, mapped=(self.member_features(params),))
 
     def q_from_pre(self, params: Params, z: jax.Array, a: jax.Array) -> jax.Array:
-        """z broadcasts against a [..., d] (one state's z for K actions)."""
-        logit = self.critic_head.apply(params["head"], z, a, method=type(self.critic_head).post)
-        return self.output(logit[..., 0])
+        """z broadcasts against a [..., d] (one state's z for K actions); an ensemble's z has
+        its member axis first (`head_pre`)."""
+        def one(p: Params, z: jax.Array) -> jax.Array:
+            logit = self.critic_head.apply(p["head"], z, a, method=type(self.critic_head).post)
+            return self.output(logit[..., 0])
+        return self._members(one, params, z, mapped=(True,))
+
+    def q_per_state(self, params: Params, obs: jax.Array, actions: jax.Array) -> jax.Array:
+        """Q [B, K'] of states obs [B, ...] at their own actions [B, K', d], as the search
+        evaluates them (trunk and head_pre once per state, the rest per action); an
+        ensemble's members averaged."""
+        z = self.head_pre(params, self.features(params, obs))
+        if self.ensemble == 1:
+            return jax.vmap(lambda zi, ai: self.q_from_pre(params, zi, ai))(z, actions)
+        return jax.vmap(lambda zi, ai: jnp.mean(self.q_from_pre(params, zi, ai), axis=0))(
+            jnp.moveaxis(z, 0, 1), actions)
 
 
 @functools.lru_cache(maxsize=64)
@@ -332,7 +387,7 @@ def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: i
     return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
                     critic_output=critic_output, trunk=act.trunk, actor_head=act.head,
                     critic_trunk=crit.trunk, critic_head=crit.head,
-                    feature_ndim=crit.feature_ndim)
+                    feature_ndim=crit.feature_ndim, ensemble=config.critic_ensemble)
 
 
 def param_count(params: Params) -> int:

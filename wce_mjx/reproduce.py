@@ -426,11 +426,12 @@ class Reproduction:
                 "evaluated_seeds": meta["seed_ids"], "sl_seeds": meta["sl_seed_ids"]}
 
     def stage_table1(self) -> dict[str, Any]:
-        return self._table1(tuple(a for a in evaluate.APPROACHES if a != "SL"))
+        rows = evaluate.table_approaches(self.evaluation().nets)
+        return self._table1(tuple(a for a in rows if a != "SL"))
 
     def stage_table1_sl(self) -> dict[str, Any]:
         figures.training_curves(self.evaluation().kept, self.plan.out / "training_curves.png")
-        return self._table1(evaluate.APPROACHES)
+        return self._table1(evaluate.table_approaches(self.evaluation().nets))
 
     def stage_ablation(self) -> dict[str, Any]:
         t0, ev = time.time(), self.evaluation()

@@ -12,6 +12,12 @@ enhancements on or off (section III-B, Figs. 4, 5):
 `PRESETS` names the paper's variants: plain CE is all three off, DDPG-CE is `actor_init` only,
 DDPG-WCE is all on, and each "w/o ..." ablation turns one off.
 
+Beyond the paper (both 0 in every preset): over an ensemble critic (`critic_ensemble` K > 1)
+each sample is scored by `lower_bound`, mean - `kappa` * std of the members' Q, and with
+`anchor_kappa` > 0 the start (the actor's action) is kept unless the searched action's
+mean - anchor_kappa * std beats the start's (`search_critic`; the naive reference path
+scores the lower bound too, without the anchor). Approach DDPG-WCE-LCB of the evaluation.
+
 Per iteration (R of them, R static): sample N actions a_i = clip(mu + sigma * eps_i, -1, 1),
 A = {mu} + {a_1..a_N} (mu first), evaluate Q on all N + 1, update the best seen, take the top M
 of A as elites and set mu, sigma^2 to their (weighted) mean and diagonal variance (Eq. 1, the
@@ -323,21 +329,69 @@ def _check_critic(networks: Networks, critic_params: Params, obs: Any, init_mean
                          f"got {tuple(jnp.shape(obs))}")
 
 
+def lower_bound(q_members: jax.Array, kappa: float) -> jax.Array:
+    """mean - kappa * std over the members' Q [K, ...] (the leading axis); K = 1: Q."""
+    if q_members.shape[0] == 1:
+        return q_members[0]
+    if kappa == 0:
+        return jnp.mean(q_members, axis=0)
+    return jnp.mean(q_members, axis=0) - kappa * jnp.std(q_members, axis=0)
+
+
 def search_critic_unchecked(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
                   key: chex.PRNGKey, *, networks: Networks, config: SearchConfig,
                   factored: bool = True) -> tuple[jax.Array, jax.Array]:
     """The network path without validation or jit: for use inside other jitted code (the
     trainer's search-in-training). Same arguments and results as `search_critic`."""
+    if networks.ensemble > 1:
+        return _search_ensemble(critic_params, obs, init_mean, key, networks, config)
     h = networks.features(critic_params, obs)  # [B, F]: the trunk, once per state
     if factored:
         pre, post = head_split(networks, critic_params)
-        return _vmapped(lambda z, a: post(z, a), pre(h), init_mean, key, config)
+        return _anchored(lambda z, a: post(z, a)[None], pre(h), init_mean, key, config)
 
     def q_fn(h_b: jax.Array, a: jax.Array) -> jax.Array:
         return networks.q_from_features(critic_params,
                                         jnp.broadcast_to(h_b, (a.shape[0], *h_b.shape)), a)
 
-    return _vmapped(q_fn, h, init_mean, key, config)
+    return _anchored(lambda h_b, a: q_fn(h_b, a)[None], h, init_mean, key, config)
+
+
+def _search_ensemble(critic_params: Params, obs: jax.Array, init_mean: jax.Array,
+                     key: chex.PRNGKey, networks: Networks, config: SearchConfig
+                     ) -> tuple[jax.Array, jax.Array]:
+    """The search over an ensemble critic: its trunk once per state and member, the heads'
+    pre once per state (`head_pre`, member axis first, moved after the state axis), the post
+    of every member for every sample; samples scored by `lower_bound` (config.kappa)."""
+    z = networks.head_pre(critic_params, networks.features(critic_params, obs))  # [K, B, ...]
+    z = jnp.moveaxis(z, 0, 1)  # [B, K, ...]
+    return _anchored(lambda z_b, a: networks.q_from_pre(critic_params, z_b, a), z,
+                     init_mean, key, config)
+
+
+def _anchored(members_fn: Callable[[Any, jax.Array], jax.Array], ctx: Any,
+              init_mean: jax.Array, key: chex.PRNGKey, config: SearchConfig
+              ) -> tuple[jax.Array, jax.Array]:
+    """Algorithm 1 over states with per-member Q members_fn(ctx_b, a [K', d]) -> [K, K'],
+    each sample scored by lower_bound(., config.kappa); with config.anchor_kappa > 0 the
+    start (the actor's action) is kept wherever the searched action's lower bound at
+    anchor_kappa does not beat the start's. Returns (actions [B, d], their scores [B])."""
+    def q_fn(c: Any, a: jax.Array) -> jax.Array:
+        return lower_bound(members_fn(c, a), config.kappa)
+
+    actions, q = _vmapped(q_fn, ctx, init_mean, key, config)
+    if config.anchor_kappa <= 0:
+        return actions, q
+    start = jnp.clip(init_mean.astype(jnp.float32), -1.0, 1.0)
+
+    def gate(c: Any, a: jax.Array, s: jax.Array) -> jax.Array:
+        bound = lower_bound(members_fn(c, jnp.stack([a, s])), config.anchor_kappa)  # [2]
+        return bound[0] > bound[1]
+
+    better = jax.vmap(gate)(ctx, actions, start)
+    keep = jnp.where(better[:, None], actions, start)
+    q_keep = jax.vmap(lambda c, a: q_fn(c, a[None])[0])(ctx, keep)
+    return keep, jnp.where(better, q, q_keep)
 
 
 _search_critic_jit = jax.jit(search_critic_unchecked,
@@ -373,8 +427,8 @@ def _search_critic_naive_jit(critic_params: Params, obs: jax.Array, init_mean: j
         o, m, k = args
 
         def q_fn(a: jax.Array) -> jax.Array:  # the whole critic on every sample
-            return networks.critic(critic_params, jnp.broadcast_to(o, (a.shape[0], *o.shape)),
-                                   a)
+            return lower_bound(networks.critic_members(
+                critic_params, jnp.broadcast_to(o, (a.shape[0], *o.shape)), a), config.kappa)
 
         a, q, _ = _run(q_fn, m, k, config)
         return a, q

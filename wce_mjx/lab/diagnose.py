@@ -42,13 +42,17 @@ def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: 
     """One seed's actor and critic on states obs [E, S, S, 4] whose block COMs are com_xy
     [E, 2] (m): scalars, and the mean action [3]."""
     a = nets.actor(actor, obs)  # [E, 3]
-    h = nets.features(critic, obs)
-    q_actor = nets.output(nets.q_logit_from_features(critic, h, a))
     e = obs.shape[0]
     uniform = jax.random.uniform(key, (e, samples, 3), minval=-1.0, maxval=1.0)
-    logit = jax.vmap(lambda hh, aa: nets.q_logit_from_features(
-        critic, jnp.broadcast_to(hh, (samples, *hh.shape)), aa))(h, uniform)  # [E, samples]
-    q = nets.output(logit)
+    if nets.ensemble == 1:  # ranked by the logit (a saturated sigmoid ties)
+        h = nets.features(critic, obs)
+        q_actor = nets.output(nets.q_logit_from_features(critic, h, a))
+        logit = jax.vmap(lambda hh, aa: nets.q_logit_from_features(
+            critic, jnp.broadcast_to(hh, (samples, *hh.shape)), aa))(h, uniform)  # [E, samples]
+        q = nets.output(logit)
+    else:  # an ensemble: its members' mean Q
+        q_actor = nets.critic(critic, obs, a)
+        q = logit = nets.q_per_state(critic, obs, uniform)
     best = uniform[jnp.arange(e), jnp.argmax(logit, axis=1)]
     dist = lambda act: jnp.linalg.norm(act[:, :2] * workspace_half - com_xy, axis=-1)  # noqa: E731
     return {

@@ -172,8 +172,7 @@ def placements(results: Path) -> tuple[GraspEnv, EvalConfig, evaluator.Episodes,
 def critic_q(nets: Any, critic: Any, obs: jax.Array, actions: jax.Array) -> jax.Array:
     """Q [B, K] of one seed's critic at actions [B, K, d] of states obs [B, ...] (the trunk
     once per state, the head per action, as the search evaluates it)."""
-    z = nets.head_pre(critic, nets.features(critic, obs))
-    return jax.vmap(lambda zi, ai: nets.q_from_pre(critic, zi, ai))(z, actions)
+    return nets.q_per_state(critic, obs, actions)
 
 
 def uniform_actions(key: jax.Array, states: int, k: int, dim: int = 3) -> jax.Array:
