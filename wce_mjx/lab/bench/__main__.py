@@ -30,8 +30,9 @@ from wce_mjx.lab.bench import report
 
 NAMES = ("world", "camera", "search", "train")  # the default set (one GPU)
 # by name only: multi-GPU scaling; training time breakdown; a profiler trace of the chunks;
-# an MJX step's stages; outcome agreement of both MJX implementations with native MuJoCo
-EXTRA = ("scaling", "overhead", "profile", "step", "agree")
+# an MJX step's stages; outcome agreement of both MJX implementations with native MuJoCo;
+# the CPU learning check's pieces (loop)
+EXTRA = ("scaling", "overhead", "profile", "step", "agree", "loop")
 
 
 def main(argv: list[str] | None = None) -> int:
