@@ -87,6 +87,9 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # on top of the default: the actor's trunk keeps an 8 x 8 map at 32 px (the map the
     # paper's strides give a 128 px image; the paper's strides leave 2 x 2 at 32 px)
     "actor-s2211": [*G16, "--net.actor_strides", "2,2,1,1"],
+    # issue 37: five critics of independent initialisations (members of one ensemble, each on
+    # every minibatch sample); its searches are swept by experiments/lcb_sweep.py
+    "ens5": [*G16, "--net.critic_ensemble", "5"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
