@@ -4,6 +4,8 @@ continued by the same command; bad input rejected before anything compiles."""
 import json
 import shutil
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -56,10 +58,17 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     assert all(st[s]["status"] == "done" for s in reproduce.STAGE_NAMES)
     for s in reproduce.STAGE_NAMES:  # provenance of every stage
         assert {"card", "commit", "date", "wall_s"} <= set(st[s]), s
+        for call in st[s]["calls"]:  # its compiles, as runs.CompileCounter counts them (a
+            c = call["compiles"]  # stage may compile nothing: the process holds its programs)
+            assert set(c) == {"count", "seconds", "cache_hits", "top"}, (s, c)
+            assert (c["top"] == []) == (c["count"] == 0), (s, c)
+            assert sum(t["count"] for t in c["top"]) <= c["count"] and len(c["top"]) <= 8, (s, c)
     # the first evaluation stage compiled its programs; the ablation after it found Table I's
     # DDPG-WCE and CE in the store and computed only its three other variants
     assert st["table1"]["calls"][-1]["compiles"]["count"] > 0
     assert st["ablation"]["chunks_computed"] == 3 * 2  # 3 variants x (search + grasps)
+    # Fig. 1's q map jits a new function each time: the figures stage compiles (or loads) it
+    assert st["figures"]["calls"][0]["compiles"]["count"] >= 1
     phases = json.loads((out / "seeds" / "seed0" / "summary.json").read_text())["phases"]
     assert phases["ddpg"]["iteration"] == 64 and phases["sl"]["iteration"] == 32
     trained_on = json.loads((out / "seeds" / "seed0" / "trained_on.json").read_text())
@@ -83,7 +92,7 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
     assert set(ab) - {"_block_ids"} == set(reproduce.ablate.VARIANTS)
     for a in ("DDPG", "DDPG-WCE"):  # the table's rows are the saved episodes' means
         for split in ("train", "test"):
-            mask = reproduce.stats.split_mask(t1["_block_ids"], split)
+            mask = reproduce.stats.split_mask(t1["_block_ids"], split, reproduce.blocks.paper())
             assert table["splits"][split][a]["rate"] == pytest.approx(
                 float(t1[a][:, mask].mean())), (a, split)
 
@@ -209,3 +218,20 @@ def test_novel_set_must_hold_the_training_objects(tmp_path, folders, capsys):
     with pytest.raises(SystemExit):
         reproduce.main(["--preset", "smoke", "--novel", str(lone)])
     assert "lacks objects of the training set" in capsys.readouterr().err
+
+
+def test_compile_counter_counts_the_programs_compiled_inside_it():
+    """Provenance's `compiles` (runs.CompileCounter): one per program compiled (or read from
+    the persistent cache) in the block, none for a program already compiled."""
+    f = jax.jit(lambda x: x * 3 + 1)  # a new function: nothing of it compiled yet
+    x3, x4 = jnp.ones(3), jnp.ones(4)  # (made outside: making them compiles programs too)
+    with runs.CompileCounter() as c:
+        f(x3)
+        f(x3)  # the same program
+        f(x4)  # another shape: a second program
+    s = c.summary()
+    assert s["count"] == 2 and [(t["fun"], t["count"]) for t in s["top"]] == [
+        ("jit(<lambda>)", 2)]
+    with runs.CompileCounter() as again:
+        f(x3)
+    assert again.summary()["count"] == 0 and again.summary()["top"] == []

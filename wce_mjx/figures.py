@@ -50,9 +50,7 @@ def q_map(nets: Any, critic: Any, obs: jax.Array, grid: int = 64, yaws: int = 16
 
     @jax.jit
     def f(critic, obs, a):
-        h = nets.features(critic, obs[None])[0]
-        z = nets.head_pre(critic, h)
-        return nets.q_from_pre(critic, z, a)
+        return nets.q_per_state(critic, obs[None], a[None])[0]
 
     q = np.asarray(f(critic, obs, a)).reshape(grid, grid, yaws)
     return q.max(-1), np.asarray(ws)[q.argmax(-1)]
@@ -108,10 +106,17 @@ def _fig2_jit(key: chex.PRNGKey, *, config: SearchConfig) -> dict[str, jax.Array
     return out
 
 
-def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int = blocks.TEST_IDS[0],
+def default_block(objects: blocks.ObjectSet) -> int:
+    """The Fig. 1 object of a set: its first test object (the catalog's block_1), else its
+    first object."""
+    return (objects.test_ids or objects.ids)[0]
+
+
+def fig1(env: Any, nets: Any, critic: Any, path: Path, block_id: int | None = None,
          seed: int = 0) -> dict[str, Any]:
-    """Fig. 1 for one placement of `block_id` (a test block by default)."""
+    """Fig. 1 for one placement of `block_id` (None: `default_block` of the env's set)."""
     plt = pyplot()
+    block_id = default_block(env.objects) if block_id is None else block_id
     env.objects.index(block_id)  # ValueError for an id outside the env's set
     states = batch_reset(env, jax.random.PRNGKey(seed)[None], jnp.asarray([block_id], jnp.int32))
     obs = batch_observe(env, states)[0]  # one program each, not one per eager op
@@ -169,11 +174,10 @@ def fig2(path: Path, seed: int = 0) -> dict[str, Any]:
 
 
 def ablation_bars(rates: dict[str, dict[int, float]], split: str, path: Path, title: str,
-                  objects: blocks.ObjectSet | None = None) -> None:
-    """Figs. 4, 5: success rate per block of `split` (bars), one bar per variant of `rates`
-    ({variant: {block id: rate}}, `stats.per_block_rates`) -> PNG."""
+                  objects: blocks.ObjectSet) -> None:
+    """Figs. 4, 5: success rate per object of `split` in `objects` (bars), one bar per
+    variant of `rates` ({variant: {block id: rate}}, `stats.per_block_rates`) -> PNG."""
     plt = pyplot()
-    objects = objects or blocks.load()
     ids = objects.split_ids(split)
     variants = list(rates)
     width = 0.8 / len(variants)
@@ -243,10 +247,7 @@ def _main(args: Any) -> int:
         print(fig2(out / "fig2_ce_vs_wce.png"))
         return 0
     env, nets, params, run_dirs = evaluate.load(args.run)
-    block = args.block
-    if block is None:
-        test = env.objects.split_ids("test")
-        block = test[0] if test else env.block_ids[0]
+    block = default_block(env.objects) if args.block is None else args.block
     if block not in env.block_ids:
         raise ConfigError(f"--block: {block} is not an object of the run's set "
                           f"{env.objects.path.name} (ids {', '.join(map(str, env.block_ids))})")

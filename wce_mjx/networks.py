@@ -1,8 +1,15 @@
-"""Actor and critic networks, as flax modules with plain-pytree parameters.
+"""Actor and critic networks by name, built from the flax modules of `wce_mjx.layers`, with
+plain-pytree parameters.
 
 Paper (section IV-A): 4 conv layers (32 channels, stride 2, kernels 7, 5, 5, 3), flatten,
 FC 300, FC 200, then 3 outputs (actor) or 1 (critic); the critic's action joins the
 flattened conv output. Each network has its own trunk (the paper does not share them).
+
+Networks come by name: `ACTORS` and `CRITICS` map NetworkConfig.actor / .critic to
+constructors registered with `@actor(name)` / `@critic(name)` (as Brax's `make_*_networks`):
+keyword-only functions whose arguments are the NetworkConfig fields they read and any of
+obs_shape, action_dim, dtype, env, returning `Parts` (trunk, head); `make_networks` builds the
+chosen pair. A new network: such a function, and its name in config.ACTORS / CRITICS.
 
 Every critic is split into `features(s)` (its trunk, run once per state) and
 `q_from_features(h, a)` (its head), and the head again into `pre(h)` (once per state) and
@@ -32,12 +39,21 @@ Critic output kinds:
 
 Parameters: `{"trunk": ..., "head": ...}` dicts of arrays (the glimpse critic has no
 "trunk"), so `jax.vmap` over a leading seed axis works on them directly.
+
+An ensemble critic (`NetworkConfig.critic_ensemble` K > 1, not in the paper): K independently
+initialised members of the chosen critic, their parameters stacked on a leading [K] axis.
+`critic` is the members' mean Q and `critic_members` their Q [K, ...]; the split functions
+(features, head_pre, q_from_pre, q_logit_from_features, q_from_features) then return a
+leading [K] axis, one row per member (features without parameters, the glimpse critic's
+image, are shared and have none). With K = 1 nothing is stacked and every function is the
+single critic's.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -46,356 +62,21 @@ import chex
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from wce_mjx import render
 from wce_mjx.config import EnvConfig, NetworkConfig
+from wce_mjx.layers import (
+    ConvTrunk,
+    CriticHead,
+    FlatTrunk,
+    GlimpseHead,
+    ImageInput,
+    KeypointTrunk,
+    MapTrunk,
+    MLPHead,
+    PatchHead,
+)
 
 Params = Any  # a pytree of arrays
-
-_DN = ("NHWC", "HWIO", "NHWC")
-
-
-def _same_pads(size: int, k: int, s: int) -> tuple[int, int, int]:
-    """(output size, low pad, high pad) of a SAME convolution along one axis."""
-    out = -(-size // s)
-    p = max((out - 1) * s + k - size, 0)
-    return out, p // 2, p - p // 2
-
-
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
-def conv_same(x: jax.Array, w: jax.Array, stride: int) -> jax.Array:
-    """SAME convolution, x [B, H, W, I] (NHWC), w [kh, kw, I, O] (HWIO), stride s -> [B, Ho,
-    Wo, O]; its gradients are written as canonical convolutions (batch-spatial-feature
-    layouts, explicit transposes), which XLA compiles well inside loops too."""
-    return jax.lax.conv_general_dilated(x, w, (stride, stride), "SAME", dimension_numbers=_DN)
-
-
-def _conv_same_fwd(x, w, stride):
-    return conv_same(x, w, stride), (x, w)
-
-
-def _conv_same_bwd(s, res, dy):
-    x, w = res
-    kh, kw = w.shape[:2]
-    (ho, lh, _), (wo, lw, _) = _same_pads(x.shape[1], kh, s), _same_pads(x.shape[2], kw, s)
-    # dw[i, j, c, o] = sum_{b, y, z} xpad[b, s*y + i, s*z + j, c] dy[b, y, z, o]: a conv with
-    # the input channels as its batch and the batch as its features, dy dilated by s.
-    hi_h = (ho - 1) * s + kh - x.shape[1] - lh
-    hi_w = (wo - 1) * s + kw - x.shape[2] - lw
-    dwt = jax.lax.conv_general_dilated(
-        jnp.transpose(x, (3, 1, 2, 0)).astype(dy.dtype), jnp.transpose(dy, (1, 2, 0, 3)),
-        (1, 1), ((lh, hi_h), (lw, hi_w)), rhs_dilation=(s, s), dimension_numbers=_DN)
-    dw = jnp.transpose(dwt, (1, 2, 0, 3)).astype(w.dtype)
-    # dx: dy dilated by s, correlated with the flipped kernel (in/out swapped), padded to H, W
-    wf = jnp.transpose(w[::-1, ::-1], (0, 1, 3, 2)).astype(dy.dtype)
-    pad_h = (kh - 1 - lh, x.shape[1] + lh - (ho - 1) * s - 1)
-    pad_w = (kw - 1 - lw, x.shape[2] + lw - (wo - 1) * s - 1)
-    dx = jax.lax.conv_general_dilated(dy, wf, (1, 1), (pad_h, pad_w), lhs_dilation=(s, s),
-                                      dimension_numbers=_DN).astype(x.dtype)
-    return dx, dw
-
-
-conv_same.defvjp(_conv_same_fwd, _conv_same_bwd)
-
-
-class Conv(nn.Module):
-    """nn.Conv (SAME padding, square kernel and stride, same parameters and initialisers)
-    built on `conv_same`."""
-
-    features: int
-    kernel: int
-    stride: int
-    dtype: Any = jnp.float32
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        w = self.param("kernel", nn.initializers.lecun_normal(),
-                       (self.kernel, self.kernel, x.shape[-1], self.features), jnp.float32)
-        b = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
-        lead = x.shape[:-3]
-        y = conv_same(x.reshape((-1, *x.shape[-3:])).astype(self.dtype), w.astype(self.dtype),
-                      self.stride)
-        return y.reshape((*lead, *y.shape[1:])) + b.astype(self.dtype)
-
-
-class ConvTrunk(nn.Module):
-    """uint8/float [..., S, S, C] image -> float32 [..., F] flattened conv features.
-
-    Pixels are scaled to [0, 1]. SAME padding, ReLU after every conv.
-    """
-
-    channels: Sequence[int]
-    kernels: Sequence[int]
-    stride: int
-    dtype: Any = jnp.float32
-    conv_grad: str = "explicit"  # NetworkConfig.conv_grad
-    coords: EnvConfig | None = None  # CoordConv: append action_coords(coords) as 2 channels
-    strides: Sequence[int] = ()  # one stride per conv layer; () = `stride` for every layer
-
-    @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        x = obs.astype(self.dtype) / jnp.asarray(255.0, self.dtype)
-        if self.coords is not None:
-            xy = jnp.asarray(action_coords(self.coords), self.dtype)
-            x = jnp.concatenate([x, jnp.broadcast_to(xy, (*x.shape[:-1], 2))], axis=-1)
-        strides = tuple(self.strides) or (self.stride,) * len(self.channels)
-        for c, k, st in zip(self.channels, self.kernels, strides, strict=True):
-            if self.conv_grad == "explicit":
-                x = Conv(c, k, st, self.dtype)(x)
-            else:
-                x = nn.Conv(c, (k, k), strides=(st, st), padding="SAME",
-                            dtype=self.dtype, param_dtype=jnp.float32)(x)
-            x = nn.relu(x)
-        return x.reshape(x.shape[:-3] + (-1,)).astype(jnp.float32)
-
-
-def action_coords(env: EnvConfig) -> np.ndarray:
-    """f32[S, S, 2]: the action coordinates (a0, a1) of the table point under each pixel
-    centre (CoordConv channels; 0 at the table centre, +-1 at the workspace edges)."""
-    origin, d = render.camera_rays(env.camera)  # the camera's own pixel rays
-    xy = origin[:2] + d[..., :2] * (origin[2] / -d[..., 2:])  # where they meet the table
-    return (xy / env.workspace_half).astype(np.float32)
-
-
-def grasp_points(a: jax.Array, env: EnvConfig, n: int, side_m: float) -> jax.Array:
-    """World (x, y) m of an n x n grid f32[..., n, n, 2] on a square of side_m metres centred
-    on the grasp of actions a [..., 3] and turned with its yaw: rows run along the fingers'
-    closing axis (the gripper's local y), columns across it (local x)."""
-    pose = a.astype(jnp.float32) * jnp.asarray(env.action_scale(), jnp.float32)
-    c, s = jnp.cos(pose[..., 2])[..., None, None], jnp.sin(pose[..., 2])[..., None, None]
-    t = side_m * ((jnp.arange(n, dtype=jnp.float32) + 0.5) / n - 0.5)
-    u, v = t[None, :], t[:, None]  # local x (columns), local y (rows)
-    x = pose[..., 0, None, None] + c * u - s * v
-    y = pose[..., 1, None, None] + s * u + c * v
-    return jnp.stack([x, y], axis=-1)
-
-
-def bilinear(img: jax.Array, rc: jax.Array) -> jax.Array:
-    """img [H, W, C] (any dtype) sampled at (row, col) f32[..., 2] -> f32[..., C]; zero outside
-    the image; differentiable in rc through the interpolation weights."""
-    h, w = img.shape[:2]
-    r0f, c0f = jnp.floor(rc[..., 0]), jnp.floor(rc[..., 1])
-    fr, fc = (rc[..., 0] - r0f)[..., None], (rc[..., 1] - c0f)[..., None]
-    r0, c0 = r0f.astype(jnp.int32), c0f.astype(jnp.int32)
-
-    def at(r: jax.Array, c: jax.Array) -> jax.Array:
-        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        v = img[jnp.clip(r, 0, h - 1), jnp.clip(c, 0, w - 1)].astype(jnp.float32)
-        return v * inside[..., None]
-
-    return ((at(r0, c0) * (1 - fc) + at(r0, c0 + 1) * fc) * (1 - fr)
-            + (at(r0 + 1, c0) * (1 - fc) + at(r0 + 1, c0 + 1) * fc) * fr)
-
-
-def _per_action(sample: Callable[[jax.Array, jax.Array], jax.Array], x: jax.Array,
-                a: jax.Array, state_ndim: int) -> jax.Array:
-    """sample(one state's x, one action [3]) over actions a [..., 3]: x has the same leading
-    axes as a, or none (one state for every action, as in the search)."""
-    lead = a.shape[:-1]
-    flat = a.reshape((-1, a.shape[-1]))
-    if x.ndim == state_ndim:
-        out = jax.vmap(sample, in_axes=(None, 0))(x, flat)
-    else:
-        chex.assert_equal(x.shape[:-state_ndim], lead)
-        out = jax.vmap(sample)(x.reshape((-1, *x.shape[-state_ndim:])), flat)
-    return out.reshape((*lead, *out.shape[1:]))
-
-
-def glimpse(obs: jax.Array, a: jax.Array, env: EnvConfig, crop_px: int, crop_m: float,
-            crop_z: float) -> jax.Array:
-    """The grasp-aligned crop: images [..., S, S, C] (uint8, or one [S, S, C] for all actions),
-    actions [..., 3] -> f32[..., crop_px, crop_px, C] in [0, 1], sampled on the square of
-    `grasp_points` projected into the camera from the plane at height crop_z."""
-    def one(img: jax.Array, ai: jax.Array) -> jax.Array:
-        rc = render.image_coords(grasp_points(ai, env, crop_px, crop_m), crop_z, env.camera)
-        return bilinear(img, rc)
-
-    return _per_action(one, obs, a, 3) / 255.0
-
-
-class ImageInput(nn.Module):
-    """The glimpse critic's 'trunk': the image itself, unchanged (no parameters)."""
-
-    @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        return obs
-
-
-class GlimpseHead(nn.Module):
-    """Critic head on (images [..., S, S, C] or one [S, S, C], a [..., 3]) -> logit [..., 1]:
-    the paper's conv stack (SAME, ReLU) on `glimpse`, flatten, FC hidden... with ReLU, linear.
-    pre(h) is h (nothing is shared across actions but the image)."""
-
-    env: EnvConfig
-    crop_px: int
-    crop_m: float
-    crop_z: float
-    channels: Sequence[int]
-    kernels: Sequence[int]
-    stride: int
-    hidden: Sequence[int]
-    dtype: Any = jnp.float32
-
-    def setup(self) -> None:
-        self.convs = [Conv(c, k, self.stride, self.dtype)
-                      for c, k in zip(self.channels, self.kernels, strict=True)]
-        self.mlp = MLPHead(self.hidden, 1, self.dtype)
-
-    def pre(self, h: jax.Array) -> jax.Array:
-        return h
-
-    def post(self, z: jax.Array, a: jax.Array) -> jax.Array:
-        x = glimpse(z, a, self.env, self.crop_px, self.crop_m, self.crop_z).astype(self.dtype)
-        for conv in self.convs:
-            x = nn.relu(conv(x))
-        return self.mlp(x.reshape((*x.shape[:-3], -1)))
-
-    def __call__(self, h: jax.Array, a: jax.Array) -> jax.Array:
-        return self.post(h, a)
-
-
-class MapTrunk(nn.Module):
-    """uint8 [..., S, S, C] -> f32 [..., S', S', channels[-1]]: a fully convolutional trunk
-    (SAME, ReLU), its own stride per layer; S' = S / prod(strides)."""
-
-    channels: Sequence[int]
-    kernels: Sequence[int]
-    strides: Sequence[int]
-    dtype: Any = jnp.float32
-
-    @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        x = obs.astype(self.dtype) / jnp.asarray(255.0, self.dtype)
-        for c, k, st in zip(self.channels, self.kernels, self.strides, strict=True):
-            x = nn.relu(Conv(c, k, st, self.dtype)(x))
-        return x.astype(jnp.float32)
-
-
-def map_coords(env: EnvConfig, stride: int) -> np.ndarray:
-    """f32[S', S', 2]: action_coords averaged over each stride x stride block of pixels, i.e.
-    at the centre of each cell of a feature map S' = S / stride (exact: an overhead pinhole
-    maps the table plane affinely onto the image)."""
-    xy = action_coords(env)
-    s = xy.shape[0] // stride
-    return xy[:s * stride, :s * stride].reshape(s, stride, s, stride, 2).mean(axis=(1, 3))
-
-
-class KeypointTrunk(nn.Module):
-    """uint8 [..., S, S, C] -> f32 [..., 2 * channels[-1]]: a spatial softmax (Levine et al.,
-    2016) over each channel of a fully convolutional map (`MapTrunk`), read out as the
-    expected action coordinates (a0, a1) of the table point under it: where each feature is,
-    in the units the actor answers in. Each channel has a learned temperature."""
-
-    env: EnvConfig
-    channels: Sequence[int]
-    kernels: Sequence[int]
-    strides: Sequence[int]
-    dtype: Any = jnp.float32
-
-    @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        fm = MapTrunk(self.channels, self.kernels, self.strides, self.dtype)(obs)
-        h, w, c = fm.shape[-3:]
-        xy = jnp.asarray(map_coords(self.env, math.prod(self.strides))[:h, :w].reshape(-1, 2))
-        log_t = self.param("log_temperature", nn.initializers.zeros_init(), (c,), jnp.float32)
-        p = jax.nn.softmax(fm.reshape((*fm.shape[:-3], h * w, c)) / jnp.exp(log_t), axis=-2)
-        kp = jnp.einsum("...nc,nd->...cd", p, xy)  # [..., C, 2]
-        return kp.reshape((*kp.shape[:-2], 2 * c))
-
-
-class PatchHead(nn.Module):
-    """Critic head on (feature maps [..., H, W, C] or one [H, W, C], a [..., 3]) -> logit
-    [..., 1]: a patch_px x patch_px patch of the map on the grasp-aligned square (bilinear,
-    map cell j ~ pixel (j + 0.5) * map_stride - 0.5), flatten, FC hidden... with ReLU, linear."""
-
-    env: EnvConfig
-    patch_px: int
-    crop_m: float
-    crop_z: float
-    map_stride: int
-    hidden: Sequence[int]
-    dtype: Any = jnp.float32
-
-    def setup(self) -> None:
-        self.mlp = MLPHead(self.hidden, 1, self.dtype)
-
-    def pre(self, h: jax.Array) -> jax.Array:
-        return h
-
-    def post(self, z: jax.Array, a: jax.Array) -> jax.Array:
-        def one(fm: jax.Array, ai: jax.Array) -> jax.Array:
-            pts = grasp_points(ai, self.env, self.patch_px, self.crop_m)
-            rc = render.image_coords(pts, self.crop_z, self.env.camera)
-            return bilinear(fm, (rc + 0.5) / self.map_stride - 0.5)
-
-        x = _per_action(one, z, a, 3)
-        return self.mlp(x.reshape((*x.shape[:-3], -1)).astype(self.dtype))
-
-    def __call__(self, h: jax.Array, a: jax.Array) -> jax.Array:
-        return self.post(h, a)
-
-
-class FlatTrunk(nn.Module):
-    """float [..., D] vector observation -> float32 [..., D] (no learned trunk)."""
-
-    @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        return obs.astype(jnp.float32)
-
-
-class MLPHead(nn.Module):
-    """[..., F] (+ optional action [..., A]) -> [..., out]: FC hidden... with ReLU, then linear."""
-
-    hidden: Sequence[int]
-    out: int
-    dtype: Any = jnp.float32
-
-    @nn.compact
-    def __call__(self, h: jax.Array, a: jax.Array | None = None) -> jax.Array:
-        x = h if a is None else jnp.concatenate([h, a.astype(h.dtype)], axis=-1)
-        x = x.astype(self.dtype)
-        for n in self.hidden:
-            x = nn.relu(nn.Dense(n, dtype=self.dtype, param_dtype=jnp.float32)(x))
-        return nn.Dense(self.out, dtype=self.dtype, param_dtype=jnp.float32)(x).astype(
-            jnp.float32)
-
-
-class CriticHead(nn.Module):
-    """Q head on (h [..., F], a [..., A]) -> logit [..., 1]: FC hidden... with ReLU, then linear.
-
-    The first layer acts on the concatenation [h; a] (paper), written as the sum of two
-    products, W [h; a] + b = (W_h h + b) + W_a a, so that `pre(h)` (the F x H1 product) can
-    run once per state and `post(z, a)` once per sampled action (`wce_mjx.search`).
-    """
-
-    hidden: Sequence[int]
-    feature_dim: int  # F, to initialise the split first layer exactly as one Dense on [h; a]
-    action_dim: int  # A
-    dtype: Any = jnp.float32
-
-    def setup(self) -> None:
-        dense = lambda n, **kw: nn.Dense(n, dtype=self.dtype, param_dtype=jnp.float32, **kw)  # noqa: E731
-        # flax's default (LeCun normal) on a Dense over [h; a] draws every kernel entry with
-        # variance 1 / (F + A); the two parts keep that variance despite their own fan-ins.
-        fan = self.feature_dim + self.action_dim
-        part = lambda n: nn.initializers.variance_scaling(n / fan, "fan_in", "truncated_normal")  # noqa: E731
-        self.in_h = dense(self.hidden[0], kernel_init=part(self.feature_dim))
-        self.in_a = dense(self.hidden[0], use_bias=False, kernel_init=part(self.action_dim))
-        self.layers = [dense(n) for n in self.hidden[1:]]
-        self.out = dense(1)
-
-    def pre(self, h: jax.Array) -> jax.Array:
-        return self.in_h(h.astype(self.dtype))
-
-    def post(self, z: jax.Array, a: jax.Array) -> jax.Array:
-        x = nn.relu(z + self.in_a(a.astype(self.dtype)))
-        for layer in self.layers:
-            x = nn.relu(layer(x))
-        return self.out(x).astype(jnp.float32)
-
-    def __call__(self, h: jax.Array, a: jax.Array) -> jax.Array:
-        return self.post(self.pre(h), a)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -421,22 +102,43 @@ class Networks:
     critic_trunk: nn.Module
     critic_head: nn.Module  # with methods pre(h) and post(z, a)
     feature_ndim: int = 1  # trailing axes of one state's features (1: [F]; 3: image or map)
+    ensemble: int = 1  # K critic members (NetworkConfig.critic_ensemble), stacked if K > 1
 
     def init(self, key: chex.PRNGKey) -> tuple[Params, Params]:
-        """Fresh (actor_params, critic_params) for one agent."""
+        """Fresh (actor_params, critic_params) for one agent (an ensemble's members from
+        K splits of the critic's keys)."""
         ka, kb, kc, kd = jax.random.split(key, 4)
         obs = jnp.zeros((1, *self.obs_shape), jnp.uint8 if len(self.obs_shape) == 3
                         else jnp.float32)
         actor_trunk = self.trunk.init(ka, obs)
         h_actor = self.trunk.apply(actor_trunk, obs)
         actor = {"trunk": actor_trunk, "head": self.actor_head.init(kb, h_actor)}
-        critic_trunk = self.critic_trunk.init(kc, obs)
-        h = self.critic_trunk.apply(critic_trunk, obs)
-        a = jnp.zeros((1, self.action_dim), jnp.float32)
-        critic = {"head": self.critic_head.init(kd, h, a)}
-        if jax.tree_util.tree_leaves(critic_trunk):  # the glimpse critic has no trunk
-            critic = {"trunk": critic_trunk, **critic}
-        return actor, critic
+
+        def one_critic(kc: chex.PRNGKey, kd: chex.PRNGKey) -> Params:
+            critic_trunk = self.critic_trunk.init(kc, obs)
+            h = self.critic_trunk.apply(critic_trunk, obs)
+            a = jnp.zeros((1, self.action_dim), jnp.float32)
+            critic = {"head": self.critic_head.init(kd, h, a)}
+            if jax.tree_util.tree_leaves(critic_trunk):  # the glimpse critic has no trunk
+                critic = {"trunk": critic_trunk, **critic}
+            return critic
+
+        if self.ensemble == 1:
+            return actor, one_critic(kc, kd)
+        return actor, jax.vmap(one_critic)(jax.random.split(kc, self.ensemble),
+                                           jax.random.split(kd, self.ensemble))
+
+    def _members(self, fn: Callable[..., jax.Array], params: Params, *args: jax.Array,
+                 mapped: tuple[bool, ...]) -> jax.Array:
+        """fn(params, *args) for one critic; for an ensemble, vmapped over the members'
+        params and the args marked `mapped` (those with a leading member axis)."""
+        if self.ensemble == 1:
+            return fn(params, *args)
+        return jax.vmap(fn, in_axes=(0, *(0 if m else None for m in mapped)))(params, *args)
+
+    def member_features(self, params: Params) -> bool:
+        """Whether an ensemble's features carry a member axis (its trunk has parameters)."""
+        return self.ensemble > 1 and "trunk" in params
 
     def check_params(self, params: Params, which: str) -> None:
         """ValueError naming `which` ('actor_params'/'critic_params') unless `params` has the
@@ -460,11 +162,15 @@ class Networks:
         return jnp.tanh(self.actor_preactivation(params, obs))
 
     def features(self, params: Params, obs: jax.Array) -> jax.Array:
+        if self.member_features(params):
+            return jax.vmap(lambda p: self.critic_trunk.apply(p["trunk"], obs))(params)
         return self.critic_trunk.apply(params.get("trunk", {}), obs)
 
     def q_logit_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
-        chex.assert_equal(h.shape[:h.ndim - self.feature_ndim], a.shape[:-1])
-        return self.critic_head.apply(params["head"], h, a)[..., 0]
+        def one(p: Params, h: jax.Array) -> jax.Array:
+            chex.assert_equal(h.shape[:h.ndim - self.feature_ndim], a.shape[:-1])
+            return self.critic_head.apply(p["head"], h, a)[..., 0]
+        return self._members(one, params, h, mapped=(self.member_features(params),))
 
     def output(self, logit: jax.Array) -> jax.Array:
         """Map the head's raw output to Q (sigmoid for probabilities, identity for values)."""
@@ -473,16 +179,38 @@ class Networks:
     def q_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
         return self.output(self.q_logit_from_features(params, h, a))
 
+    def critic_members(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
+        """Q of every member, [K, ...] (K = 1 for a single critic)."""
+        q = self.q_from_features(params, self.features(params, obs), a)
+        return q[None] if self.ensemble == 1 else q
+
     def critic(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
-        return self.q_from_features(params, self.features(params, obs), a)
+        """Q [...]: the critic's, or an ensemble's mean over its members."""
+        q = self.q_from_features(params, self.features(params, obs), a)
+        return q if self.ensemble == 1 else jnp.mean(q, axis=0)
 
     def head_pre(self, params: Params, h: jax.Array) -> jax.Array:
-        return self.critic_head.apply(params["head"], h, method=type(self.critic_head).pre)
+        def one(p: Params, h: jax.Array) -> jax.Array:
+            return self.critic_head.apply(p["head"], h, method=type(self.critic_head).pre)
+        return self._members(one, params, h, mapped=(self.member_features(params),))
 
     def q_from_pre(self, params: Params, z: jax.Array, a: jax.Array) -> jax.Array:
-        """z broadcasts against a [..., d] (one state's z for K actions)."""
-        logit = self.critic_head.apply(params["head"], z, a, method=type(self.critic_head).post)
-        return self.output(logit[..., 0])
+        """z broadcasts against a [..., d] (one state's z for K actions); an ensemble's z has
+        its member axis first (`head_pre`)."""
+        def one(p: Params, z: jax.Array) -> jax.Array:
+            logit = self.critic_head.apply(p["head"], z, a, method=type(self.critic_head).post)
+            return self.output(logit[..., 0])
+        return self._members(one, params, z, mapped=(True,))
+
+    def q_per_state(self, params: Params, obs: jax.Array, actions: jax.Array) -> jax.Array:
+        """Q [B, K'] of states obs [B, ...] at their own actions [B, K', d], as the search
+        evaluates them (trunk and head_pre once per state, the rest per action); an
+        ensemble's members averaged."""
+        z = self.head_pre(params, self.features(params, obs))
+        if self.ensemble == 1:
+            return jax.vmap(lambda zi, ai: self.q_from_pre(params, zi, ai))(z, actions)
+        return jax.vmap(lambda zi, ai: jnp.mean(self.q_from_pre(params, zi, ai), axis=0))(
+            jnp.moveaxis(z, 0, 1), actions)
 
 
 @functools.lru_cache(maxsize=64)
@@ -492,66 +220,174 @@ def abstract_params(nets: Networks) -> tuple[Any, Any]:
     return jax.eval_shape(nets.init, jax.random.PRNGKey(0))
 
 
+# ----------------------------------------------------------------------------- by name
+@dataclasses.dataclass(frozen=True)
+class Parts:
+    """What an actor or critic constructor returns: its trunk (features of a state, once per
+    state) and its head (an actor's: features -> action preactivation; a critic's: with
+    methods pre(h) and post(z, a)); feature_ndim = trailing axes of one state's features."""
+
+    trunk: nn.Module
+    head: nn.Module
+    feature_ndim: int = 1
+
+
+ACTORS: dict[str, Callable[..., Parts]] = {}  # NetworkConfig.actor -> constructor
+CRITICS: dict[str, Callable[..., Parts]] = {}  # NetworkConfig.critic -> constructor
+# what a constructor may ask for besides NetworkConfig's fields (make_networks supplies them)
+CONTEXT = ("obs_shape", "action_dim", "dtype", "env")
+
+
+def _register(table: dict[str, Callable[..., Parts]], name: str):
+    def add(fn: Callable[..., Parts]) -> Callable[..., Parts]:
+        known = {f.name for f in dataclasses.fields(NetworkConfig)} | set(CONTEXT)
+        params = inspect.signature(fn).parameters.values()
+        bad = [p.name for p in params if p.kind is not p.KEYWORD_ONLY or p.name not in known]
+        if bad:
+            raise TypeError(f"{fn.__name__}: every argument must be keyword-only and a "
+                            f"NetworkConfig field or one of {CONTEXT}, got {bad}")
+        table[name] = fn
+        return fn
+    return add
+
+
+def actor(name: str):
+    """Register an actor constructor under NetworkConfig.actor = name (also add the name to
+    config.ACTORS, which validates configs before anything is built)."""
+    return _register(ACTORS, name)
+
+
+def critic(name: str):
+    """Register a critic constructor under NetworkConfig.critic = name (and config.CRITICS)."""
+    return _register(CRITICS, name)
+
+
+def _per_layer(stride: int, strides: Sequence[int], channels: Sequence[int]) -> tuple[int, ...]:
+    """Strides of each conv layer: `strides` if given, else `stride` for every layer."""
+    return tuple(strides) or (int(stride),) * len(channels)
+
+
+@actor("paper")
+def paper_actor(*, obs_shape: tuple[int, ...], action_dim: int, channels: Sequence[int],
+                kernels: Sequence[int], stride: int, actor_strides: Sequence[int],
+                hidden: Sequence[int], dtype: Any, conv_grad: str) -> Parts:
+    """The paper's actor: conv trunk (strides `actor_strides`, () = `stride` per layer), FC
+    hidden..., action_dim outputs; on vector observations [D] the FC layers alone."""
+    if len(obs_shape) == 1:
+        trunk: nn.Module = FlatTrunk()
+    else:
+        trunk = ConvTrunk(tuple(channels), tuple(kernels),
+                          _per_layer(stride, actor_strides, channels), dtype, conv_grad)
+    return Parts(trunk, MLPHead(tuple(hidden), action_dim, dtype))
+
+
+@actor("coord")
+def coord_actor(*, env: EnvConfig, action_dim: int, channels: Sequence[int],
+                kernels: Sequence[int], stride: int, actor_strides: Sequence[int],
+                hidden: Sequence[int], dtype: Any, conv_grad: str) -> Parts:
+    """The paper's actor with two CoordConv input channels (`action_coords`)."""
+    trunk = ConvTrunk(tuple(channels), tuple(kernels), _per_layer(stride, actor_strides, channels),
+                      dtype, conv_grad, env)
+    return Parts(trunk, MLPHead(tuple(hidden), action_dim, dtype))
+
+
+@actor("spatial")
+def spatial_actor(*, env: EnvConfig, action_dim: int, channels: Sequence[int],
+                  kernels: Sequence[int], fmap_strides: Sequence[int], hidden: Sequence[int],
+                  dtype: Any) -> Parts:
+    """Spatial-softmax keypoints (`KeypointTrunk`, strides fmap_strides), then FC layers."""
+    trunk = KeypointTrunk(env, tuple(channels), tuple(kernels), tuple(fmap_strides), dtype)
+    return Parts(trunk, MLPHead(tuple(hidden), action_dim, dtype))
+
+
+@critic("paper")
+def paper_critic(*, obs_shape: tuple[int, ...], action_dim: int, channels: Sequence[int],
+                 kernels: Sequence[int], stride: int, hidden: Sequence[int], dtype: Any,
+                 conv_grad: str) -> Parts:
+    """The paper's critic: conv trunk (`stride` per layer) on the whole image [F] (vector
+    observations: as they are), the action joined at the first FC layer (`CriticHead`)."""
+    if len(obs_shape) == 1:
+        trunk: nn.Module = FlatTrunk()
+    else:
+        trunk = ConvTrunk(tuple(channels), tuple(kernels), _per_layer(stride, (), channels),
+                          dtype, conv_grad)
+    example = jnp.zeros((1, *obs_shape), jnp.uint8 if len(obs_shape) == 3 else jnp.float32)
+    feature_dim = int(jax.eval_shape(lambda: trunk.init_with_output(
+        jax.random.PRNGKey(0), example)[0]).shape[-1])
+    return Parts(trunk, CriticHead(tuple(hidden), feature_dim, action_dim, dtype))
+
+
+@critic("glimpse")
+def glimpse_critic(*, env: EnvConfig, crop_px: int, crop_m: float, crop_z: float,
+                   channels: Sequence[int], kernels: Sequence[int], stride: int,
+                   hidden: Sequence[int], dtype: Any) -> Parts:
+    """The image as features; the paper's conv stack and FC layers on the grasp's crop."""
+    head = GlimpseHead(env, crop_px, crop_m, crop_z, tuple(channels), tuple(kernels), stride,
+                       tuple(hidden), dtype)
+    return Parts(ImageInput(), head, feature_ndim=3)
+
+
+@critic("fmap")
+def fmap_critic(*, env: EnvConfig, channels: Sequence[int], kernels: Sequence[int],
+                fmap_strides: Sequence[int], patch_px: int, crop_m: float, crop_z: float,
+                hidden: Sequence[int], dtype: Any) -> Parts:
+    """A conv feature map once per state (`MapTrunk`); FC layers on its patch at the grasp."""
+    trunk = MapTrunk(tuple(channels), tuple(kernels), tuple(fmap_strides), dtype)
+    head = PatchHead(env, patch_px, crop_m, crop_z, math.prod(fmap_strides), tuple(hidden),
+                     dtype)
+    return Parts(trunk, head, feature_ndim=3)
+
+
+def _build(kind: str, config: NetworkConfig, **context: Any) -> Parts:
+    """The `kind` ("actor" / "critic") of `config`: its constructor called with the keywords
+    it names, from `context` and `config`'s fields. A constructor that names `env` looks at
+    an image through the env's camera: ValueError unless obs_shape is that camera's image
+    (and, where it names crop_z, the crop plane lies below the camera)."""
+    name = getattr(config, kind)
+    table = ACTORS if kind == "actor" else CRITICS
+    if name not in table:
+        raise ValueError(f"net.{kind}: unknown {name!r} (known: {', '.join(table)})")
+    fn = table[name]
+    names = inspect.signature(fn).parameters
+    if "env" in names:
+        obs_shape, env = context["obs_shape"], context["env"]
+        if len(obs_shape) != 3:
+            raise ValueError(f"net.{kind} {name!r} looks at an image; obs_shape {obs_shape} "
+                             "is not [S, S, C] (use 'paper')")
+        if env is None:
+            raise ValueError(f"net.{kind} {name!r}: need the env config (camera and action "
+                             "scale) to place grasps in the image: pass env=")
+        if env.camera.image_size != obs_shape[0]:
+            raise ValueError(f"env.camera.image_size {env.camera.image_size} != obs_shape "
+                             f"{obs_shape}")
+        if "crop_z" in names and config.crop_z >= env.camera.height:
+            raise ValueError(f"net.crop_z: must lie below the camera ({env.camera.height} m), "
+                             f"got {config.crop_z}")
+    return fn(**{n: context[n] if n in context else getattr(config, n) for n in names})
+
+
 def make_networks(config: NetworkConfig, obs_shape: Sequence[int], action_dim: int,
                   critic_output: str = "probability", env: EnvConfig | None = None) -> Networks:
-    """Build the actor and critic of `config` for images [S, S, C] or vectors [D] (no trunk;
-    the paper's critic only). The glimpse and fmap critics and the coord actor need `env`
-    (the camera and the action scale) to know where a grasp lies in the image. `config` is
-    trusted to be valid (`NetworkConfig.validate`)."""
+    """The actor ACTORS[config.actor] and the critic CRITICS[config.critic] for images
+    [S, S, C] or vectors [D] (the paper's networks only). Networks that look through the
+    camera (every one but the paper's) need `env` (the camera and the action scale) to know
+    where a grasp lies in the image. `config` is trusted to be valid
+    (`NetworkConfig.validate`)."""
     if critic_output not in ("probability", "value"):
         raise ValueError(f"critic_output must be 'probability' or 'value', got {critic_output!r}")
     if action_dim < 1:
         raise ValueError(f"action_dim must be >= 1, got {action_dim}")
     obs_shape = tuple(int(s) for s in obs_shape)
-    dtype = jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32
-    needs_view = config.critic != "paper" or config.actor != "paper"
-    if needs_view and len(obs_shape) != 3:
-        raise ValueError(f"net.critic {config.critic!r} / net.actor {config.actor!r} look at "
-                         f"an image; obs_shape {obs_shape} is not [S, S, C] (use 'paper')")
-    if needs_view:
-        if env is None:
-            raise ValueError(f"net.critic {config.critic!r} / net.actor {config.actor!r} need "
-                             "the env config (camera and action scale): pass env=")
-        if env.camera.image_size != obs_shape[0]:
-            raise ValueError(f"env.camera.image_size {env.camera.image_size} != obs_shape "
-                             f"{obs_shape}")
-        if config.crop_z >= env.camera.height:
-            raise ValueError(f"net.crop_z: must lie below the camera ({env.camera.height} m), "
-                             f"got {config.crop_z}")
-    if len(obs_shape) == 3 and config.actor == "spatial":
-        trunk: nn.Module = KeypointTrunk(env, tuple(config.channels), tuple(config.kernels),
-                                         tuple(config.fmap_strides), dtype)
-        paper_trunk: nn.Module = ConvTrunk(config.channels, config.kernels, config.stride,
-                                           dtype, config.conv_grad)
-    elif len(obs_shape) == 3:
-        trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                          config.conv_grad, env if config.actor == "coord" else None,
-                          tuple(config.actor_strides))
-        paper_trunk = ConvTrunk(config.channels, config.kernels, config.stride, dtype,
-                                config.conv_grad)
-    elif len(obs_shape) == 1:
-        trunk = paper_trunk = FlatTrunk()
-    else:
+    if len(obs_shape) not in (1, 3):
         raise ValueError(f"obs_shape must be [S, S, C] or [D], got {obs_shape}")
-    actor_head = MLPHead(config.hidden, action_dim, dtype)
-    common = dict(config=config, obs_shape=obs_shape, action_dim=action_dim,
-                  critic_output=critic_output, trunk=trunk, actor_head=actor_head)
-    if config.critic == "glimpse":
-        head = GlimpseHead(env, config.crop_px, config.crop_m, config.crop_z,
-                           tuple(config.channels), tuple(config.kernels), config.stride,
-                           tuple(config.hidden), dtype)
-        return Networks(**common, critic_trunk=ImageInput(), critic_head=head, feature_ndim=3)
-    if config.critic == "fmap":
-        map_trunk = MapTrunk(tuple(config.channels), tuple(config.kernels),
-                             tuple(config.fmap_strides), dtype)
-        head = PatchHead(env, config.patch_px, config.crop_m, config.crop_z,
-                         math.prod(config.fmap_strides), tuple(config.hidden), dtype)
-        return Networks(**common, critic_trunk=map_trunk, critic_head=head, feature_ndim=3)
-    example = jnp.zeros((1, *obs_shape), jnp.uint8 if len(obs_shape) == 3 else jnp.float32)
-    feature_dim = int(jax.eval_shape(lambda: paper_trunk.init_with_output(
-        jax.random.PRNGKey(0), example)[0]).shape[-1])
-    return Networks(**common, critic_trunk=paper_trunk,
-                    critic_head=CriticHead(tuple(config.hidden), feature_dim, action_dim, dtype))
+    context = dict(obs_shape=obs_shape, action_dim=action_dim, env=env,
+                   dtype=jnp.bfloat16 if config.compute_dtype == "bfloat16" else jnp.float32)
+    crit = _build("critic", config, **context)
+    act = _build("actor", config, **context)
+    return Networks(config=config, obs_shape=obs_shape, action_dim=action_dim,
+                    critic_output=critic_output, trunk=act.trunk, actor_head=act.head,
+                    critic_trunk=crit.trunk, critic_head=crit.head,
+                    feature_ndim=crit.feature_ndim, ensemble=config.critic_ensemble)
 
 
 def param_count(params: Params) -> int:

@@ -426,11 +426,12 @@ class Reproduction:
                 "evaluated_seeds": meta["seed_ids"], "sl_seeds": meta["sl_seed_ids"]}
 
     def stage_table1(self) -> dict[str, Any]:
-        return self._table1(tuple(a for a in evaluate.APPROACHES if a != "SL"))
+        rows = evaluate.table_approaches(self.evaluation().nets)
+        return self._table1(tuple(a for a in rows if a != "SL"))
 
     def stage_table1_sl(self) -> dict[str, Any]:
         figures.training_curves(self.evaluation().kept, self.plan.out / "training_curves.png")
-        return self._table1(evaluate.APPROACHES)
+        return self._table1(evaluate.table_approaches(self.evaluation().nets))
 
     def stage_ablation(self) -> dict[str, Any]:
         t0, ev = time.time(), self.evaluation()
@@ -445,9 +446,7 @@ class Reproduction:
         ev = self.evaluation()
         out = self.plan.out
         critic0 = jax.tree_util.tree_map(lambda x: x[0], ev.params["critic"])
-        test = ev.env.objects.split_ids("test")
-        info = {"fig1": figures.fig1(ev.env, ev.nets, critic0, out / "fig1_q_map.png",
-                                     test[0] if test else ev.env.block_ids[0]),
+        info = {"fig1": figures.fig1(ev.env, ev.nets, critic0, out / "fig1_q_map.png"),
                 "fig2": figures.fig2(out / "fig2_ce_vs_wce.png"),
                 "curves": figures.training_curves(ev.kept, out / "training_curves.png")}
         (out / "figures.json").write_text(json.dumps(info, indent=2))
