@@ -90,6 +90,8 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # issue 37: five critics of independent initialisations (members of one ensemble, each on
     # every minibatch sample); its searches are swept by experiments/lcb_sweep.py
     "ens5": [*G16, "--net.critic_ensemble", "5"],
+    # issue 36: the defaults with C MuJoCo as the world's physics (EnvConfig.impl native)
+    "native": [*G16, "--env.impl", "native"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
