@@ -141,6 +141,20 @@ def test_evaluation_imports_no_trainer(module):
     assert not bad, f"{module} reaches the trainers: {bad}"
 
 
+# physics implementations that a run of another implementation must not need: native reaches
+# into JAX internals (a JAX upgrade may move them), warp needs its extra; physics.make imports
+# the one a world asks for
+OPTIONAL_PHYSICS = ("wce_mjx.physics.native", "wce_mjx.physics.mjx_warp")
+
+
+@pytest.mark.parametrize("module", ["wce_mjx.env", "wce_mjx.train", "wce_mjx.reproduce",
+                                    "wce_mjx.evaluate"])
+def test_optional_physics_is_imported_only_when_asked_for(module):
+    seen = reachable(graph(), module)
+    bad = [f"{t} (imported by {seen[t]})" for t in OPTIONAL_PHYSICS if t in seen]
+    assert not bad, f"{module} imports an optional physics implementation: {bad}"
+
+
 def _functions(tree: ast.AST, names: tuple[str, ...]) -> list[ast.FunctionDef]:
     return [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name in names]
 

@@ -9,16 +9,23 @@
 
 Another implementation is one more module with a class built from a `scene.Scene` that has
 `impl` and `rollout`, named in IMPLEMENTATIONS (and in config.IMPLS, which validates the
-flag); the world (env.py) does not change.
+flag); the world (env.py) does not change. An implementation's module is imported only when a
+world asks for it: `native` reaches into JAX internals and `warp` needs its extra, neither of
+which a run of another implementation should depend on.
 """
 
 from __future__ import annotations
 
-from wce_mjx.physics import mjx_jax, mjx_warp, native
+import importlib
+
 from wce_mjx.physics.interface import Physics, Rollout
 from wce_mjx.scene import Scene
 
-IMPLEMENTATIONS = {"jax": mjx_jax.MjxJax, "warp": mjx_warp.MjxWarp, "native": native.Native}
+IMPLEMENTATIONS = {  # impl -> (module, class)
+    "jax": ("wce_mjx.physics.mjx_jax", "MjxJax"),
+    "warp": ("wce_mjx.physics.mjx_warp", "MjxWarp"),
+    "native": ("wce_mjx.physics.native", "Native"),
+}
 
 
 def make(scene: Scene) -> Physics:
@@ -26,7 +33,8 @@ def make(scene: Scene) -> Physics:
     impl = scene.config.impl
     if impl not in IMPLEMENTATIONS:
         raise ValueError(f"env.impl: must be one of {tuple(IMPLEMENTATIONS)}, got {impl!r}")
-    return IMPLEMENTATIONS[impl](scene)
+    module, name = IMPLEMENTATIONS[impl]
+    return getattr(importlib.import_module(module), name)(scene)
 
 
 __all__ = ["IMPLEMENTATIONS", "Physics", "Rollout", "make"]
