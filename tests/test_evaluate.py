@@ -29,6 +29,13 @@ def test_mcnemar_exact():
     # 10 vs 0 discordant: p = 2 / 2^10
     x = np.r_[np.ones(10), np.zeros(5)].astype(bool)
     assert stats.mcnemar_exact(x, np.zeros(15, bool))["p_value"] == pytest.approx(2 / 1024)
+    # past 1,023 discordant pairs (two seeds of Table I at paper scale): exact, no overflow;
+    # 560 against 500 is about 1.84 sigma (normal approximation with continuity: p ~ 0.0703)
+    a, b = np.zeros(1060, bool), np.zeros(1060, bool)
+    a[:560], b[560:] = True, True
+    r = stats.mcnemar_exact(a, b)
+    assert r["discordant"] == 1060 and r["p_value"] == pytest.approx(0.0703, abs=0.003)
+    assert stats.mcnemar_exact(a, ~a)["p_value"] == pytest.approx(r["p_value"])
 
 
 def test_search_configs_of_approaches():

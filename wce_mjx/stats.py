@@ -39,7 +39,7 @@ def mcnemar_exact(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
     else:
         k = min(n01, n10)
         tail = sum(math.comb(n, i) for i in range(k + 1))
-        p = min(1.0, 2.0 * tail / 2.0**n)
+        p = min(1.0, 2 * tail / 2**n)  # exact integers: 2.0**n overflows past 1,023 pairs
     return {"a_only": n10, "b_only": n01, "discordant": n, "p_value": p}
 
 
