@@ -1,6 +1,7 @@
 """Evaluation statistics, and evaluate / ablate / figures end to end on a tiny smoke run."""
 
 import csv
+import dataclasses
 import json
 
 import jax
@@ -179,6 +180,26 @@ def test_bad_eval_input(capsys, finished_run):
     assert "XYZ" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="search.elites"):
         EvalConfig(search=SearchConfig(population=4, elites=9)).validate()
+
+
+def test_physics_flag_swaps_the_grasps_physics_and_says_so(finished_run, capsys):
+    """--physics: the run's networks and scene, another EnvConfig.impl, named in the table's
+    provenance; a physics the run's settings rule out is a one-line error before a compile."""
+    env, _, params, dirs = evaluate.load(str(finished_run), physics="jax")
+    trained = params["config"].env.impl
+    assert trained != "jax" and env.config.impl == "jax"
+    assert env.config == dataclasses.replace(params["config"].env, impl="jax")
+    meta = report.meta_for(dirs, EvalConfig(), params, 0.0, env.config.impl)
+    assert meta["physics"] == {"impl": "jax", "trained_with": trained}
+    summary = {"splits": {"train": {"DDPG": {"seed_mean": 0.5, "ci95": 0.1}}}}
+    assert f"Grasps simulated with impl jax (the run trained with {trained})" in \
+        report.ablation_markdown(summary, meta)
+    same = report.meta_for(dirs, EvalConfig(), params, 0.0, trained)
+    assert "physics" not in same and "Grasps simulated" not in report.ablation_markdown(
+        summary, same)
+    with pytest.raises(SystemExit) as e:  # argparse: not an implementation
+        evaluate.main(["--run", str(finished_run), "--physics", "cuda"])
+    assert e.value.code == 2 and "--physics" in capsys.readouterr().err
 
 
 def test_table1_says_when_it_is_a_smoke_test():

@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from wce_mjx import blocks, cli, params, report, runs, sharding, stats
-from wce_mjx.config import ConfigError, EvalConfig
+from wce_mjx.config import IMPLS, ConfigError, EvalConfig
 from wce_mjx.env import GraspEnv
 from wce_mjx.evaluator import LCB, SEARCHES, Evaluator, make_episodes
 
@@ -54,18 +54,23 @@ def evaluate(env: Any, nets: Any, params: dict[str, Any], cfg: EvalConfig,
     return out
 
 
-def load(run: str | Path | tuple[Path, ...], objects: str | None = None
-         ) -> tuple[Any, Any, dict[str, Any], tuple[Path, ...]]:
+def load(run: str | Path | tuple[Path, ...], objects: str | None = None,
+         physics: str | None = None) -> tuple[Any, Any, dict[str, Any], tuple[Path, ...]]:
     """(env, nets, params, run_dirs) of a trained run, or of several runs of one experiment
     whose seeds are evaluated together (`run`: a comma-separated list, `runs.resolve_runs`;
     `params.load_runs`); `objects`: evaluate on this object set instead of the run's own (the
-    networks take any object: image in, grasp out)."""
+    networks take any object: image in, grasp out); `physics`: simulate the grasps with this
+    `EnvConfig.impl` instead of the run's own (the same scene; the implementations' outcomes
+    agree on 95.6-100% of grasps, experiments/results/agree-native-cpu/)."""
     run_dirs = run if isinstance(run, tuple) else runs.resolve_runs(str(run))
     loaded = params.load_runs(run_dirs)
     env_cfg = loaded["config"].env
     if objects is not None:
         blocks.load(objects)  # a bad set file fails here, before any compile
         env_cfg = dataclasses.replace(env_cfg, objects=objects)
+    if physics is not None:
+        env_cfg = dataclasses.replace(env_cfg, impl=physics)
+        env_cfg.validate()
     return GraspEnv(env_cfg), loaded["nets"], loaded, run_dirs
 
 
@@ -89,6 +94,9 @@ def run_command(prog: str, description: str) -> cli.Command:
                    "adds a novel column); default: the run's own set (the paper's 18 blocks)")
     cmd.add_out("results folder (default experiments/results/<run name>; several runs: "
                 "their names joined by '+')")
+    cmd.add("--physics", default=None, choices=IMPLS,
+            help="simulate the grasps with this physics (EnvConfig.impl) instead of the "
+                 "run's own; native (C MuJoCo) is a CPU's fastest")
     sharding.add_device_args(cmd.parser)
     cmd.add_configs(EvalConfig, skip=EVAL_SKIP)
     return cmd
@@ -103,7 +111,7 @@ def parse_run(args: argparse.Namespace) -> tuple[EvalConfig, tuple[Any, Any, dic
     sharding.resolve_devices(args.devices)
     if args.blocks is not None:
         blocks.load(args.blocks)  # a bad set file is reported before a missing run
-    return cfg, load(args.run, args.blocks)
+    return cfg, load(args.run, args.blocks, args.physics)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,7 +142,7 @@ def _main(args: argparse.Namespace) -> int:
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = stats.summarise(rewards, objects=env.objects)
-    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0)
+    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0, env.config.impl)
     out = out_dir(args, run_dirs)
     markdown = report.table1_markdown(summary, meta)
     report.write_results(out, "table1", summary, meta, markdown, rewards)

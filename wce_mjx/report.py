@@ -48,10 +48,12 @@ def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
 
 
 def meta_for(run_dirs: Path | tuple[Path, ...], cfg: EvalConfig, params: dict[str, Any],
-             wall_s: float) -> dict[str, Any]:
+             wall_s: float, physics: str | None = None) -> dict[str, Any]:
     """Provenance of an evaluation of one run or of several runs of one experiment
     (`params`: what `params.load_runs` gave): the run's name, the seeds evaluated, how far
-    each phase trained ({phase: [iteration reached, iterations]}), card, date, commit."""
+    each phase trained ({phase: [iteration reached, iterations]}), card, date, commit;
+    `physics`: the EnvConfig.impl that simulated the evaluation's grasps, recorded (and
+    named in the tables) where it is not the one the run trained with."""
     dirs = (run_dirs,) if isinstance(run_dirs, Path) else tuple(run_dirs)
     seeds = list(params.get("seeds", []))
     out = {"run": runs.runs_name(dirs), "episodes": cfg.episodes, "seeds": len(seeds),
@@ -60,7 +62,17 @@ def meta_for(run_dirs: Path | tuple[Path, ...], cfg: EvalConfig, params: dict[st
            "eval_config": cli.to_dict(cfg), **runs.provenance()}
     if len(dirs) > 1:
         out["runs"] = [d.name for d in dirs]
+    trained_with = params["config"].env.impl if "config" in params else None
+    if physics is not None and physics != trained_with:
+        out["physics"] = {"impl": physics, "trained_with": trained_with}
     return out
+
+
+def _physics(meta: dict[str, Any]) -> str:
+    """' Grasps simulated with X (the run trained with Y).' where they differ, else ''."""
+    ph = meta.get("physics")
+    return (f" Grasps simulated with impl {ph['impl']} (the run trained with "
+            f"{ph['trained_with']}).") if ph else ""
 
 
 def _seeds(meta: dict[str, Any]) -> str:
@@ -97,7 +109,8 @@ def table1_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
         head[1] += "---|---|"
     lines = [f"# Table I: success rates ({meta.get('run', '')})", "",
              f"{_seeds(meta)}, {meta.get('episodes', '?')} episodes per block "
-             f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}.",
+             f"per seed; card: {meta.get('card', '?')}; commit: {meta.get('commit', '?')}."
+             f"{_physics(meta)}",
              "Ours: mean over seeds +- the paper's 95% interval 1.96 sqrt(p(1-p)/n) (n = episodes "
              "of the split for one seed); [min, max] over seeds. Paired: exact McNemar test of "
              "DDPG-WCE against the approach, all seeds' episodes.", "", *unfinished_note(meta),
@@ -144,7 +157,8 @@ def ablation_markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     r = meta["eval_config"]["search"]["iterations"]
     lines = [f"# Ablation of WCE ({meta['run']}): R = {r}",
              "", f"{_seeds(meta)}, {meta['episodes']} episodes per block; card: "
-             f"{meta['card']}; commit: {meta['commit']}.", "", *unfinished_note(meta),
+             f"{meta['card']}; commit: {meta['commit']}.{_physics(meta)}", "",
+             *unfinished_note(meta),
              "| Variant | " + " | ".join(s.capitalize() for s in summary["splits"]) + " |",
              "|---|" + "---|" * len(summary["splits"])]
     for v in next(iter(summary["splits"].values())):
