@@ -1,6 +1,6 @@
 """Ship a trained run's parameters in the repository: `experiments/policies/<name>/`.
 
-    python experiments/ship_policy.py --run RUN[,RUN...] --name NAME [--note TEXT]
+    python experiments/ship_policy.py --run RUN --name NAME      (one run: one seed per folder)
 
 Writes the run's kept files (`wce_mjx.runs.copy_run`: config.json, logs, the exported
 parameters; no checkpoints, no replay) and `check.json`, one prediction recorded on this
@@ -48,14 +48,15 @@ def probe(policy: Path) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--run", required=True, help="run folder(s), comma-separated")
+    p.add_argument("--run", required=True, help="the run folder (or a kept seed folder)")
     p.add_argument("--name", required=True, help="folder name under experiments/policies/")
     args = p.parse_args()
     sources = runs.resolve_runs(args.run)
     if len(sources) != 1:
         raise SystemExit("ship one run at a time (several seeds: one policy folder each)")
     src = sources[0]
-    params.export(src)
+    if (src / "checkpoints").exists():  # a kept seed (reproduce's seeds/) is exported already
+        params.export(src)
     dst = runs.copy_run(src, POLICIES / args.name)
     check = {**probe(dst), "recorded_on": runs.provenance()}
     (dst / "check.json").write_text(json.dumps(check, indent=2))
