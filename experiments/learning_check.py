@@ -92,6 +92,8 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     "ens5": [*G16, "--net.critic_ensemble", "5"],
     # issue 36: the defaults with C MuJoCo as the world's physics (EnvConfig.impl native)
     "native": [*G16, "--env.impl", "native"],
+    # issue 37's ensemble A/B in the native world, beside "native" (4x faster than ens5)
+    "ens5-native": [*G16, "--net.critic_ensemble", "5", "--env.impl", "native"],
 }
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations

@@ -48,10 +48,12 @@ from wce_mjx.task import GraspTask
 
 
 def _smoke() -> TrainConfig:
-    """Small images and batches: the whole pipeline on a laptop CPU in a few minutes."""
+    """Small images and batches: the whole pipeline on a laptop CPU in a few minutes, its
+    grasps in C MuJoCo (`impl="native"`: a CPU's fastest physics, tests/test_physics_native.py
+    checks it against MJX; the paper preset keeps MJX)."""
     return TrainConfig(
         preset="smoke", seeds=1, chunk=32, checkpoint_every=64, eval_every=64, eval_episodes=1,
-        env=EnvConfig(camera=CameraConfig(image_size=32)),
+        env=EnvConfig(impl="native", camera=CameraConfig(image_size=32)),
         net=NetworkConfig(crop_px=12),  # the 32 px image's own resolution over 24 cm
         ddpg=DDPGConfig(iterations=128, batch_size=32, buffer_size=128, prefill=32, num_envs=8,
                         per_beta_iters=64, eps_iters=64, sigma_iters=64),
