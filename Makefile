@@ -24,7 +24,7 @@ setup: $(STAMP)
 TEST_JOBS ?= 2
 
 test: setup
-	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup -m "not slow" tests
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup --durations=20 -m "not slow" tests
 
 test-slow: setup
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup tests
