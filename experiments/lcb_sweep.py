@@ -99,18 +99,22 @@ def markdown(arm: str, report: dict) -> str:
              "objects (reported, not decided on).", "",
              "| row | held-out train | validation | below actor (p<0.05) | Table I train / test | "
              "novel | novel below actor |", "|---|---|---|---|---|---|---|"]
-    h, v, r = (report["sets"][k] for k in ("heldout", "validation", "report"))
+    empty = {"rate": {}, "split": {}, "vs_actor": {}, "vs_wce": {}}
+    h, v, r = (report["sets"].get(k, empty) for k in ("heldout", "validation", "report"))
+    pct_of = lambda sres, a, s: (pct(sres["split"][a][s])  # noqa: E731
+                                 if a in sres["split"] else "-")
+
     def below(sres: dict, a: str) -> str:
         hits = [f"{obj} ({100 * t['delta']:+.0f}, p={t['p_value']:.2g})"
                 for obj, t in sres["vs_actor"].get(a, {}).items()
                 if obj != "_all" and t["delta"] < 0 and t["p_value"] < 0.05]
         return ", ".join(hits) or ("-" if a != "DDPG" else "")
 
-    for a in h["rate"]:
-        lines.append(f"| {a} | {pct(h['split'][a]['train'])} | {pct(v['split'][a]['novel'])} | "
-                     f"{below(v, a)} | {pct(r['split'][a]['train'])} / "
-                     f"{pct(r['split'][a]['test'])} | {pct(r['split'][a]['novel'])} | "
-                     f"{below(r, a)} |")
+    rows = next(iter(report["sets"].values()))["rate"]  # the sets not swept: "-"
+    for a in rows:
+        lines.append(f"| {a} | {pct_of(h, a, 'train')} | {pct_of(v, a, 'novel')} | "
+                     f"{below(v, a)} | {pct_of(r, a, 'train')} / {pct_of(r, a, 'test')} | "
+                     f"{pct_of(r, a, 'novel')} | {below(r, a)} |")
     return "\n".join(lines) + "\n"
 
 
