@@ -23,11 +23,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments.lcb_sweep import SETS  # noqa: E402  the sets it swept, with their splits
 from wce_mjx import blocks, stats  # noqa: E402
-
-SETS = {"heldout": ("assets/blocks.json", ("train",)),
-        "validation": ("assets/validation.json", ("novel",)),
-        "report": ("assets/novel.json", ("train", "test", "novel"))}
 
 
 def load(path: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -44,7 +41,7 @@ def compare(arm: dict, ref: dict, ref_row: str) -> dict:
     """Per set, split and row of `arm`: rates, McNemar against `ref[set][ref_row]`, and the
     objects (validation, novel) where the row is below the reference with p < 0.05."""
     res: dict = {}
-    for name, (path, splits) in SETS.items():
+    for name, (path, _, splits) in SETS.items():
         if name not in arm or name not in ref:
             continue
         ids = arm[name]["_block_ids"]
