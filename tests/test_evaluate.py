@@ -294,5 +294,6 @@ def test_table1_of_a_set_without_the_catalogs_splits():
          "DDPG-WCE": np.zeros((1, len(ids)))}
     md = report.table1_markdown(stats.summarise(r, objs), {"episodes": 100, "seeds": 1})
     assert "| Approach | Novel (ours) | Novel paired vs DDPG-WCE |" in md
-    assert "| DDPG | 100.00 +- 0.00% [100.0, 100.0] | WCE-only 0, DDPG-only 24, p = 1.19e-07 |" in md
+    assert ("| DDPG | 100.00 +- 0.00% [100.0, 100.0] | "
+            "WCE-only 0, DDPG-only 24, p = 1.19e-07 |") in md
     assert "Train (paper)" not in md
