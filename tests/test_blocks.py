@@ -140,7 +140,7 @@ def test_tables_match_blocks():
         mujoco.mju_quat2Mat(r, t.iquat[i].astype(np.float64))
         r = r.reshape(3, 3)
         np.testing.assert_allclose(r @ np.diag(t.inertia[i]) @ r.T, b.inertia, atol=1e-8)
-        # never the identity (see blocks.principal): one MJX model for every block
+        # never the identity (see geometry.principal): one MJX model for every block
         assert not np.allclose(t.iquat[i], [1, 0, 0, 0], atol=1e-6)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from wce_mjx import blocks, evaluate, evaluator, figures, report, stats
+from wce_mjx import blocks, evaluate, evaluator, figures, geometry, report, stats
 from wce_mjx import env as E
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, EvalConfig
 from wce_mjx.lab import native
@@ -34,7 +34,7 @@ def custom_set(tmp_path_factory) -> Path:
     and a non-convex mesh (an L of 3 cubes as an STL: CoACD splits it into 2 parts)."""
     d = tmp_path_factory.mktemp("objects")
     shutil.copytree(ROOT / "assets", d / "assets")
-    blocks.voxel_mesh([(0, 0, 0), (1, 0, 0), (0, 1, 0)], 0.05).export(d / "assets" / "l3.stl")
+    geometry.voxel_mesh([(0, 0, 0), (1, 0, 0), (0, 1, 0)], 0.05).export(d / "assets" / "l3.stl")
     return write_set(d / "assets", [
         {"id": 40, "name": "T7", "split": "novel",
          "cells": [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [4, 0, 0], [2, 1, 0], [2, 2, 0]],

@@ -10,11 +10,12 @@ compile, with errors that name the file, the object and the field (`ObjectSetErr
 `load(path)` gives a file's `ObjectSet` and `paper()` the catalog's, each read on first use
 (nothing is read at import); ids, splits, tables and grasps are the set's.
 
-From each object this module builds its watertight triangle mesh (a polycube: the exterior
-faces of the voxel set, vertices merged) and takes mass, centre of mass (COM) and inertia from
-it with trimesh at the set's density (1000 kg/m^3: a 5 cm cube weighs 0.125 kg). For MJX
-collision a polycube is its cubes (box geoms); a mesh is its convex parts: a convex mesh is
-one part, a non-convex one is split by CoACD (pinned in pyproject; seeded, so deterministic).
+From each object this module builds its watertight triangle mesh (`wce_mjx.geometry`; a
+polycube: the exterior faces of the voxel set, vertices merged) and takes mass, centre of mass
+(COM) and inertia from it with trimesh at the set's density (1000 kg/m^3: a 5 cm cube weighs
+0.125 kg). For MJX collision a polycube is its cubes (box geoms); a mesh is its convex parts:
+a convex mesh is one part, a non-convex one is split by CoACD (pinned in pyproject; seeded, so
+deterministic).
 
 Frames and units: metres, kilograms, radians. The block frame has its origin at the COM and
 its axes along the cell grid (a mesh: along the file's axes, +z up); the object's lowest point
@@ -34,6 +35,8 @@ from typing import Any
 
 import numpy as np
 import trimesh
+
+from wce_mjx import geometry
 
 CUBE: float = 0.05  # cube edge, m
 MAX_CUBES: int = 6  # the catalog's largest block (the box slots of its model)
@@ -96,113 +99,11 @@ class Block:
         """Watertight mesh of the object, in the block frame (m)."""
         if self.surface is not None:
             return self.surface.copy()
-        return voxel_mesh(self.cells, CUBE).apply_translation(-self._com_cell_frame())
+        return geometry.voxel_mesh(self.cells, CUBE).apply_translation(-self._com_cell_frame())
 
     def _com_cell_frame(self) -> np.ndarray:
         c = (np.asarray(self.cells, float) + 0.5) * CUBE
         return c.mean(0)
-
-
-def voxel_mesh(cells, edge: float) -> trimesh.Trimesh:
-    """Watertight mesh of a voxel set: its exterior unit faces, vertices merged.
-
-    cells: iterable of integer (i, j, k); cell (i, j, k) occupies [i, i+1] x ... times `edge`.
-    Returns a mesh in the cell frame (m) with outward (counter-clockwise) faces.
-    """
-    occ = {tuple(int(v) for v in c) for c in cells}
-    verts: dict[tuple[int, int, int], int] = {}
-    faces: list[tuple[int, int, int]] = []
-
-    def vid(p: tuple[int, int, int]) -> int:
-        return verts.setdefault(p, len(verts))
-
-    for c in sorted(occ):
-        for axis in range(3):
-            u, v = (axis + 1) % 3, (axis + 2) % 3  # e_u x e_v = e_axis
-            for sign in (1, -1):
-                nb = list(c)
-                nb[axis] += sign
-                if tuple(nb) in occ:
-                    continue
-                base = list(c)
-                if sign > 0:
-                    base[axis] += 1
-                corners = []
-                for du, dv in ((0, 0), (1, 0), (1, 1), (0, 1)):
-                    p = list(base)
-                    p[u] += du
-                    p[v] += dv
-                    corners.append(vid(tuple(p)))
-                a, b, cc, d = corners if sign > 0 else corners[::-1]
-                faces += [(a, b, cc), (a, cc, d)]
-    vs = np.array(sorted(verts, key=verts.get), float) * edge
-    return trimesh.Trimesh(vertices=vs, faces=np.array(faces), process=True)
-
-
-def principal(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Principal moments [3] and the (w, x, y, z) quaternion of the principal axes (never
-    the identity: see below)."""
-    w, v = np.linalg.eigh(inertia)
-    if np.linalg.det(v) < 0:
-        v[:, 2] = -v[:, 2]
-    # rotation matrix -> quaternion (w, x, y, z), numerically stable branch
-    r = v
-    t = np.trace(r)
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = math.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k]) * 2
-        q = [0.0] * 4
-        q[0] = (r[k, j] - r[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (r[j, i] + r[i, j]) / s
-        q[1 + k] = (r[k, i] + r[i, k]) / s
-    q = np.array(q)
-    q = q / np.linalg.norm(q)
-    q = q * (1 if q[0] >= 0 else -1)
-    if np.allclose(q, [1, 0, 0, 0], atol=1e-6):
-        # Principal axes = block axes. Express the same inertia in axes turned 90 deg about z
-        # (moments x, y swapped) so that no block's inertial frame equals its body frame:
-        # MuJoCo would then mark the body "simple" and change the mass matrix's sparsity,
-        # and one MJX model could not serve every block.
-        w = w[[1, 0, 2]]
-        q = np.array([math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])
-    return w, q
-
-
-def _hull2d(pts: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull of 2-D points (monotone chain)."""
-    p = sorted({(round(float(x), 9), round(float(y), 9)) for x, y in pts})
-    if len(p) < 3:
-        return np.array(p)
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower, upper = [], []
-    for q in p:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 0:
-            lower.pop()
-        lower.append(q)
-    for q in reversed(p):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 0:
-            upper.pop()
-        upper.append(q)
-    return np.array(lower[:-1] + upper[:-1])
-
-
-def _inside2d(hull: np.ndarray, p: np.ndarray, tol: float) -> bool:
-    """Whether 2-D point p lies in the counter-clockwise convex polygon `hull` (m, tol m)."""
-    if len(hull) < 3:
-        return False
-    for a, b in zip(hull, np.roll(hull, -1, axis=0), strict=True):
-        edge, rel = b - a, p - a
-        if (edge[0] * rel[1] - edge[1] * rel[0]) / np.linalg.norm(edge) < -tol:
-            return False
-    return True
 
 
 # ----------------------------------------------------------------------------- loading
@@ -262,6 +163,8 @@ def _check_cells(entry: dict, where: _Where, max_cells: int) -> tuple[tuple[int,
 
 
 def _load_mesh(entry: dict, where: _Where, base: Path) -> trimesh.Trimesh:
+    """The mesh of an entry's `mesh` file (relative to `base`) times its `scale`, in the
+    file's frame (m)."""
     name = entry["mesh"]
     if not isinstance(name, str) or not name:
         raise where.fail("mesh", "must be a file name (relative to the set file)")
@@ -272,43 +175,9 @@ def _load_mesh(entry: dict, where: _Where, base: Path) -> trimesh.Trimesh:
     if not isinstance(scale, int | float) or isinstance(scale, bool) or not scale > 0:
         raise where.fail("scale", f"must be a number > 0 (file units to metres), got {scale!r}")
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
-    except Exception as e:  # trimesh raises many types for unreadable files
-        raise where.fail("mesh", f"cannot read {path.name}: {e}") from e
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise where.fail("mesh", f"{path.name} holds no triangles")
-    mesh = mesh.copy()
-    mesh.apply_scale(float(scale))
-    mesh.merge_vertices()
-    if not mesh.is_watertight:
-        raise where.fail("mesh", f"{path.name} is not watertight (mass properties and the "
-                         "convex decomposition need a closed surface)")
-    if not mesh.is_winding_consistent or mesh.volume <= 0:
-        raise where.fail("mesh", f"{path.name} has inconsistent or inward face winding")
-    return mesh
-
-
-@functools.lru_cache(maxsize=64)
-def _decompose(vertices: bytes, faces: bytes, n_vert: int) -> tuple[np.ndarray, ...]:
-    """CoACD's convex parts of a non-convex watertight mesh (cached: it takes ~0.5 s)."""
-    import coacd  # only sets with non-convex meshes need it
-
-    v = np.frombuffer(vertices, np.float64).reshape(n_vert, 3)
-    f = np.frombuffer(faces, np.int64).reshape(-1, 3)
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(v, f), threshold=0.05, seed=0,
-                            max_convex_hull=MAX_PARTS, preprocess_mode="off")
-    return tuple(np.asarray(p[0], float) for p in parts)
-
-
-def convex_parts(mesh: trimesh.Trimesh) -> tuple[np.ndarray, ...]:
-    """Convex parts (vertex arrays float [v, 3], m, the mesh's frame): the mesh itself when it
-    is convex, else CoACD's decomposition (at most MAX_PARTS parts)."""
-    if mesh.is_convex:
-        return (np.asarray(mesh.convex_hull.vertices, float),)
-    v = np.ascontiguousarray(mesh.vertices, np.float64)
-    f = np.ascontiguousarray(mesh.faces, np.int64)
-    return _decompose(v.tobytes(), f.tobytes(), len(v))
+        return geometry.read_mesh(path, float(scale))
+    except geometry.MeshError as e:  # the cause stays trimesh's own error, if any
+        raise where.fail("mesh", str(e)) from e.__cause__
 
 
 def _grasps(entry: dict, where: _Where, to_block) -> tuple:
@@ -338,7 +207,7 @@ def _make_block(entry: dict, where: _Where, density: float, base: Path,
                          "\"mesh\" (a mesh file)")
     if has_cells:
         cells = _check_cells(entry, where, max_cells)
-        mesh = voxel_mesh(cells, CUBE)
+        mesh = geometry.voxel_mesh(cells, CUBE)
         parts: tuple[np.ndarray, ...] = ()
         mesh_file = ""
         unit = lambda xy: (xy + 0.5) * CUBE  # noqa: E731  cell-index units -> cell frame, m
@@ -361,13 +230,13 @@ def _make_block(entry: dict, where: _Where, density: float, base: Path,
         raise where.fail("cells" if has_cells else "mesh",
                          f"reaches {radius:.3f} m from its COM in x, y: too large for the "
                          f"workspace and the camera (at most {MAX_RADIUS} m)")
-    fp = _hull2d(rel[:, :2])
+    fp = geometry.hull2d(rel[:, :2])
     base_pts = rel[np.abs(rel[:, 2] - rel[:, 2].min()) < 1e-3][:, :2]
-    if not _inside2d(_hull2d(base_pts), np.zeros(2), 1e-4):
+    if not geometry.inside2d(geometry.hull2d(base_pts), np.zeros(2), 1e-4):
         raise where.fail("cells" if has_cells else "mesh",
                          "its COM is not above its base: it would fall over on the table")
     if has_mesh:
-        parts = tuple(p - com for p in convex_parts(mesh))
+        parts = tuple(p - com for p in geometry.convex_parts(mesh, MAX_PARTS))
         if len(parts) > MAX_PARTS:
             raise where.fail("mesh", f"{len(parts)} convex parts, more than {MAX_PARTS}")
     centres = ((np.asarray(cells, float) + 0.5) * CUBE - com) if cells else np.zeros((0, 3))
@@ -549,7 +418,7 @@ class ObjectSet:
             half[i, :c] = CUBE / 2
             valid[i, :c] = True
             part_valid[i, :len(b.parts)] = True
-            inertia[i], iquat[i] = principal(b.inertia)
+            inertia[i], iquat[i] = geometry.principal(b.inertia)
         out = BlockTables(
             cube_pos=pos, cube_half=half, cube_valid=valid, part_valid=part_valid,
             mass=np.array([b.mass for b in self.blocks], np.float32),

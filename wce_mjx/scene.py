@@ -9,7 +9,7 @@ reads the gripper's geometry from it (OPEN_HALF, TIP_BELOW_PALM, GRIPPER_GROUP).
 
 - the block body is the object's COM frame, with the object's mass and inertia given
   explicitly (blocks.py: from its watertight mesh at the set's density), its principal axes
-  never the body's own (`blocks.principal`);
+  never the body's own (`geometry.principal`);
 - the block's geoms are the set's slots (class "slot": they touch the table and the fingers
   only): K boxes, one per cube (K = the set's most cubes, the catalog's 6), then P convex
   meshes, one per part of a mesh object (P = the most parts, the catalog's 0); an object
@@ -34,7 +34,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from wce_mjx import blocks
+from wce_mjx import blocks, geometry
 from wce_mjx.config import EnvConfig
 
 SCENE_XML = Path(__file__).with_name("scene.xml")
@@ -97,7 +97,7 @@ def object_spec(b: blocks.Block, objects: blocks.ObjectSet,
     if config.max_contact_points > 0:  # read by mjx.put_model (collision_driver), not by C
         spec.add_numeric(name="max_contact_points", data=[config.max_contact_points])
     body = spec.body("block")
-    moments, iquat = blocks.principal(b.inertia)
+    moments, iquat = geometry.principal(b.inertia)
     body.explicitinertial = True
     body.mass, body.ipos, body.iquat, body.inertia = b.mass, [0.0, 0.0, 0.0], iquat, moments
     for g in list(body.geoms):
