@@ -9,7 +9,8 @@ objects, `--blocks assets/novel.json`, adds a novel column; nothing trains or tu
 
 Writes `experiments/results/<run>/table1.md`, `table1.json`, `table1_per_block.csv` and
 `table1_outcomes.npz` (every episode's outcome, for pairing runs: `wce_mjx.lab.compare`)
-with `wce_mjx.report`.
+with `wce_mjx.report`. `Resumable` is the same evaluation chunk by chunk, every finished chunk
+kept on disk (`make reproduce`'s evaluation stages).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 import dataclasses
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +29,7 @@ from tqdm import tqdm
 from wce_mjx import blocks, cli, params, report, runs, sharding, stats
 from wce_mjx.config import IMPLS, ConfigError, EvalConfig
 from wce_mjx.env import GraspEnv
-from wce_mjx.evaluator import LCB, SEARCHES, Evaluator, make_episodes
+from wce_mjx.evaluator import LCB, SEARCHES, ChunkStore, Evaluator, make_episodes
 
 APPROACHES = tuple(report.PAPER_TABLE1)  # Table I's approaches, in the paper's order
 BEYOND = (LCB,)  # rows beyond the paper's, after them (LCB: for an ensemble critic)
@@ -77,6 +79,53 @@ def load(run: str | Path | tuple[Path, ...], objects: str | None = None,
 def table_approaches(nets: Any) -> tuple[str, ...]:
     """Table I's rows for these networks: the paper's, and LCB for an ensemble critic."""
     return APPROACHES + (BEYOND if nets.ensemble > 1 else ())
+
+
+class Resumable:
+    """One Evaluator, one set of placements and one chunk store (`evaluator.ChunkStore` at
+    `store`: the finished chunks of actions and grasps, keyed by the parameters they came
+    from) for every evaluation of these runs' seeds on `objects`: a stopped evaluation
+    continues, and one run again recomputes nothing the store holds. `before_chunk(where)`
+    runs before every chunk the store lacks (it may raise to stop); `log` takes progress
+    lines."""
+
+    def __init__(self, run_dirs: tuple[Path, ...], objects: str, cfg: EvalConfig, store: Path,
+                 before_chunk: Callable[[str], None], log: Callable[[str], None]):
+        self.run_dirs, self.cfg, self.log, self.before_chunk = run_dirs, cfg, log, before_chunk
+        self.env, self.nets, self.params, _ = load(run_dirs, objects)
+        self.ev = Evaluator(self.env, self.nets, self.params, cfg)
+        self.episodes = make_episodes(self.env, cfg)
+        self.store = ChunkStore(store, before_chunk=self._before_chunk)
+        self.computed = 0  # chunks computed by this object (not found in the store)
+
+    def _before_chunk(self, where: str) -> None:
+        self.before_chunk(where)
+        self.computed += 1
+
+    def reload(self) -> None:
+        """The runs' newest parameters (after more training): the same compiled programs."""
+        self.params = params.load_runs(self.run_dirs)
+        self.ev.params = self.params
+
+    def run(self, names: tuple[str, ...], tag: str) -> dict[str, np.ndarray]:
+        """Rewards [S, E] of each approach (and `_block_ids`), as `evaluate`; whatever
+        `before_chunk` raises stops it at a chunk boundary, every finished chunk stored."""
+        t0, out = time.time(), {}
+        for i, name in enumerate(names):
+            before = self.computed
+            acts = self.ev.actions(name, self.episodes, self.store)
+            out[name] = self.ev.outcomes(acts, self.episodes, self.store, name)
+            done = time.time() - t0
+            eta = done / (i + 1) * (len(names) - i - 1)
+            self.log(f"{tag}: {name} ({i + 1}/{len(names)}, {self.computed - before} chunks "
+                     f"computed, the rest held) after {done:.1f} s"
+                     + (f", ETA {eta:.0f} s" if i + 1 < len(names) else ""))
+        out["_block_ids"] = self.episodes.block_ids
+        return out
+
+    def meta(self, wall_s: float) -> dict[str, Any]:
+        """`report.meta_for` of these runs, parameters and EvalConfig."""
+        return report.meta_for(self.run_dirs, self.cfg, self.params, wall_s)
 
 
 def out_dir(args: argparse.Namespace, run_dirs: tuple[Path, ...]) -> Path:

@@ -28,7 +28,7 @@ seeds; the evaluation stages then run again over all of them (`params.load_runs`
 Resuming: the same command run again continues where it stopped. A seed's training resumes
 from its newest checkpoint (`<run>/seed<s>/`); the evaluations keep every finished chunk (of
 actions and of grasps, keyed by the parameters they came from) in `<run>/reproduce/`
-(`evaluator.ChunkStore`), so a stopped stage continues and a stage run again recomputes
+(`evaluate.Resumable`), so a stopped stage continues and a stage run again recomputes
 nothing it holds. JAX's persistent compilation cache lives in `<run>/jax_cache/`.
 
 `--time-limit MIN` covers the whole command: training stops after the chunk that ends past
@@ -54,7 +54,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import numpy as np
 
 from wce_mjx import (
     ablate,
@@ -62,7 +61,6 @@ from wce_mjx import (
     checkpoints,
     cli,
     evaluate,
-    evaluator,
     figures,
     params,
     report,
@@ -248,52 +246,6 @@ def restore_kept(kept: Path, run_dir: Path) -> None:
     runs.copy_run(kept, run_dir)
 
 
-# ----------------------------------------------------------------------------- evaluation
-
-
-class Evaluation:
-    """One Evaluator, one set of placements and one chunk store for every evaluation stage of
-    the command, over the kept seeds."""
-
-    def __init__(self, plan: Plan, log: Callable[[str], None]):
-        self.plan, self.log = plan, log
-        self.kept = tuple(plan.kept_dir(s) for s in plan.seeds)
-        self.env, self.nets, self.params, _ = evaluate.load(self.kept, plan.eval_objects)
-        self.ev = evaluator.Evaluator(self.env, self.nets, self.params, plan.eval)
-        self.episodes = evaluator.make_episodes(self.env, plan.eval)
-        self.store = evaluator.ChunkStore(plan.run_dir / "reproduce" / "chunks.npz",
-                                          before_chunk=self._before_chunk)
-        self.computed = 0  # chunks computed by this command (not found in the store)
-
-    def _before_chunk(self, where: str) -> None:
-        self.plan.check_time(f"before {where}")
-        self.computed += 1
-
-    def reload(self) -> None:
-        """The kept seeds' newest parameters (after a training stage)."""
-        self.params = params.load_runs(self.kept)
-        self.ev.params = self.params
-
-    def run(self, names: tuple[str, ...], tag: str) -> dict[str, np.ndarray]:
-        """Rewards [S, E] of each approach (and `_block_ids`); stops (Stopped) past the
-        plan's deadline at a chunk boundary, everything done so far kept in the store."""
-        t0, out = time.time(), {}
-        for i, name in enumerate(names):
-            before = self.computed
-            acts = self.ev.actions(name, self.episodes, self.store)
-            out[name] = self.ev.outcomes(acts, self.episodes, self.store, name)
-            done = time.time() - t0
-            eta = done / (i + 1) * (len(names) - i - 1)
-            self.log(f"{tag}: {name} ({i + 1}/{len(names)}, {self.computed - before} chunks "
-                     f"computed, the rest held) after {done:.1f} s"
-                     + (f", ETA {eta:.0f} s" if i + 1 < len(names) else ""))
-        out["_block_ids"] = self.episodes.block_ids
-        return out
-
-    def meta(self, wall_s: float) -> dict[str, Any]:
-        return report.meta_for(self.kept, self.plan.eval, self.params, wall_s)
-
-
 # ----------------------------------------------------------------------------- stages
 
 
@@ -315,16 +267,22 @@ class Reproduction:
     def __init__(self, plan: Plan, argv: list[str]):
         self.plan = plan
         self.prov = Provenance(plan.out, plan, argv)
-        self._evaluation: Evaluation | None = None
+        self._evaluation: evaluate.Resumable | None = None
 
     def log(self, msg: str) -> None:
         left = self.plan.left_s()
         budget = "" if left is None else f" [{max(left, 0) / 60:.1f} min left]"
         print(f"[reproduce] {msg}{budget}", flush=True)
 
-    def evaluation(self) -> Evaluation:
+    def evaluation(self) -> evaluate.Resumable:
+        """The evaluation of the kept seeds every evaluation stage shares (built on first
+        use; its chunks in `<run>/reproduce/chunks.npz`, stopped by the plan's deadline)."""
         if self._evaluation is None:
-            self._evaluation = Evaluation(self.plan, self.log)
+            plan = self.plan
+            self._evaluation = evaluate.Resumable(
+                tuple(plan.kept_dir(s) for s in plan.seeds), plan.eval_objects, plan.eval,
+                plan.run_dir / "reproduce" / "chunks.npz",
+                lambda where: plan.check_time(f"before {where}"), self.log)
         return self._evaluation
 
     def done(self, stage: Stage) -> bool:
@@ -430,7 +388,7 @@ class Reproduction:
         return self._table1(tuple(a for a in rows if a != "SL"))
 
     def stage_table1_sl(self) -> dict[str, Any]:
-        figures.training_curves(self.evaluation().kept, self.plan.out / "training_curves.png")
+        figures.training_curves(self.evaluation().run_dirs, self.plan.out / "training_curves.png")
         return self._table1(evaluate.table_approaches(self.evaluation().nets))
 
     def stage_ablation(self) -> dict[str, Any]:
@@ -448,7 +406,7 @@ class Reproduction:
         critic0 = jax.tree_util.tree_map(lambda x: x[0], ev.params["critic"])
         info = {"fig1": figures.fig1(ev.env, ev.nets, critic0, out / "fig1_q_map.png"),
                 "fig2": figures.fig2(out / "fig2_ce_vs_wce.png"),
-                "curves": figures.training_curves(ev.kept, out / "training_curves.png")}
+                "curves": figures.training_curves(ev.run_dirs, out / "training_curves.png")}
         (out / "figures.json").write_text(json.dumps(info, indent=2))
         return {}
 
