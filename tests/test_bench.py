@@ -89,17 +89,20 @@ def test_markdown_tables_show_dicts_inline_and_lists_as_their_own_tables(tmp_pat
 
 def test_step_profile_names_collision_and_make_constraint_and_counts_loops_once():
     import jax
-    import jax.numpy as jnp
+    from mujoco import mjx
 
     from wce_mjx import env as E
     from wce_mjx.lab.bench import step
 
-    env = E.GraspEnv()
-    states = E.State(block_id=jnp.array([3, 5]), pose=jnp.zeros((2, 3)))
-    actions = jnp.zeros((2, 3))
+    # one mjx.step of the world's model: the stages the tool names are the same functions
+    # in every step of the grasp episode it profiles, and one step lowers in a fraction of
+    # the episode's time
+    mx = E.GraspEnv().physics.mx
+    dx = mjx.make_data(mx, impl="jax")
 
     def text() -> str:
-        return jax.jit(jax.vmap(env.grasp)).lower(states, actions).as_text(debug_info=True)
+        # a new function each time: jit would reuse the first trace for the same one
+        return jax.jit(lambda m, d: mjx.step(m, d)).lower(mx, dx).as_text(debug_info=True)
 
     plain = text()
     with step.scoped_stages():

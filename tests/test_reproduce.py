@@ -37,18 +37,47 @@ def _stages(out):
     return json.loads((out / "provenance.json").read_text())["stages"]
 
 
-@pytest.mark.optimized
-def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders, capsys):
-    run_dir, out = folders
-    # 0.06 s: training starts, then stops after its first chunk with a checkpoint
-    assert reproduce.main([*TINY, "--time-limit", "0.001"]) == reproduce.STOPPED
-    st = _stages(out)
-    assert st["ddpg"]["status"] == "stopped" and "table1" not in st
-    metrics = (run_dir / "seed0" / "metrics.jsonl").read_text().splitlines()
-    assert json.loads(metrics[-1])["iteration"] == 16
-    assert not (out / "table1.json").exists() and not (out / "seeds" / "seed0").exists()
+@pytest.fixture(scope="module")
+def one_seed(tmp_path_factory):
+    """TINY stopped by its time limit (0.06 s: training starts, then stops after its first
+    chunk with a checkpoint), then finished by the same command: the folders as that left
+    them, and what the stopped call had written. Both pipeline tests start from a copy (one
+    xdist group, so that it runs once)."""
+    base = tmp_path_factory.mktemp("one_seed")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runs, "RUNS", base / "runs")
+        mp.setattr(runs, "RESULTS", base / "results")
+        run_dir, out = base / "runs" / "smoke", base / "results" / "smoke"
+        stopped = {"code": reproduce.main([*TINY, "--time-limit", "0.001"]),
+                   "stages": _stages(out),
+                   "metrics": (run_dir / "seed0" / "metrics.jsonl").read_text(),
+                   "results": sorted(p.name for p in out.iterdir()),
+                   "kept": (out / "seeds" / "seed0").exists()}
+        finished = reproduce.main(TINY)
+    return run_dir, out, stopped, finished
 
-    assert reproduce.main(TINY) == 0
+
+def _from(one_seed, folders):
+    """The finished one-seed folders copied to this test's own (times of the files kept)."""
+    run_dir, out = folders
+    shutil.copytree(one_seed[0], run_dir)
+    shutil.copytree(one_seed[1], out)
+    return run_dir, out
+
+
+@pytest.mark.optimized
+@pytest.mark.xdist_group("one_seed")
+def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(one_seed, folders,
+                                                                        capsys):
+    stopped, finished = one_seed[2], one_seed[3]
+    assert stopped["code"] == reproduce.STOPPED
+    st = stopped["stages"]
+    assert st["ddpg"]["status"] == "stopped" and "table1" not in st
+    assert json.loads(stopped["metrics"].splitlines()[-1])["iteration"] == 16
+    assert "table1.json" not in stopped["results"] and not stopped["kept"]
+
+    assert finished == 0
+    run_dir, out = _from(one_seed, folders)
     for f in FILES:
         assert (out / f).exists(), f
     for f in KEPT:  # the seed is kept in the results folder, parameters included
@@ -128,11 +157,12 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(folders,
 
 
 @pytest.mark.optimized
-def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(folders):
+@pytest.mark.xdist_group("one_seed")
+def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(one_seed, folders):
     """--seeds 1, then --seeds 2: seed 0 is not trained again, seed 1 is trained in its own
     run, and Table I covers both; seed 0's rows are the episodes it had alone."""
-    run_dir, out = folders
-    assert reproduce.main(TINY) == 0
+    assert one_seed[3] == 0
+    run_dir, out = _from(one_seed, folders)
     alone = report.load_outcomes(out / "table1_outcomes.npz")
     stamp = (out / "seeds" / "seed0" / "export").stat().st_mtime_ns
     two = [*TINY[:TINY.index("--seeds")], "--seeds", "2", *TINY[TINY.index("--seeds") + 2:]]
