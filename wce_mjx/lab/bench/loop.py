@@ -67,7 +67,9 @@ def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",)
         agent, replay = synthetic_state(cfg, task, tr, jax.random.PRNGKey(0))
         state0 = jax.jit(tr.init)(jax.random.PRNGKey(1)) if not quick else None
         if state0 is not None:
-            collect = jax.jit(lambda s, tr=tr: tr.collect_round(s)[0].replay.obs)
+            # the whole new state: a part of it alone (the observations) would let XLA drop
+            # the grasps' physics from the program
+            collect = jax.jit(lambda s, tr=tr: tr.collect_round(s)[0])
             first, s = time_call(collect, state0, reps)
             add("collect", impl, first, s, ROUNDS, num_envs=cfg.ddpg.num_envs)
         env = task.env
