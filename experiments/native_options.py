@@ -23,7 +23,7 @@ from wce_mjx.config import EnvConfig
 from wce_mjx.lab.bench import agree as A
 
 RECORD = Path("experiments/results/agree-native-cpu/agree.json")
-# (name, option -> value); "" is the model as built
+# (label, MjOption field -> value); "as built" changes nothing
 SETTINGS = [("as built", {}), ("iterations 16", {"iterations": 16}),
             ("iterations 50, ls 20", {"iterations": 50, "ls_iterations": 20}),
             ("tolerance 0", {"tolerance": 0.0}), ("noslip 3", {"noslip_iterations": 3}),
@@ -61,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     jax_row = {f"success_{c}": rec[c]["success_jax"] for c in A.CLASSES}
     (out / "options.json").write_text(json.dumps(
-        {"command": " ".join(["python", "experiments/native_options.py", *sys.argv[1:]]),
+        {"command": " ".join(["python", "experiments/native_options.py",
+                               *(sys.argv[1:] if argv is None else argv)]),
          "grasps": args.grasps, "mjx_jax_recorded": jax_row, "rows": rows}, indent=1))
     return 0
 

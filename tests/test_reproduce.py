@@ -3,6 +3,7 @@ continued by the same command; bad input rejected before anything compiles."""
 
 import json
 import shutil
+import types
 
 import jax
 import jax.numpy as jnp
@@ -54,14 +55,14 @@ def one_seed(tmp_path_factory):
                    "results": sorted(p.name for p in out.iterdir()),
                    "kept": (out / "seeds" / "seed0").exists()}
         finished = reproduce.main(TINY)
-    return run_dir, out, stopped, finished
+    return types.SimpleNamespace(run_dir=run_dir, out=out, stopped=stopped, finished=finished)
 
 
 def _from(one_seed, folders):
     """The finished one-seed folders copied to this test's own (times of the files kept)."""
     run_dir, out = folders
-    shutil.copytree(one_seed[0], run_dir)
-    shutil.copytree(one_seed[1], out)
+    shutil.copytree(one_seed.run_dir, run_dir)
+    shutil.copytree(one_seed.out, out)
     return run_dir, out
 
 
@@ -69,7 +70,7 @@ def _from(one_seed, folders):
 @pytest.mark.xdist_group("one_seed")
 def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(one_seed, folders,
                                                                         capsys):
-    stopped, finished = one_seed[2], one_seed[3]
+    stopped, finished = one_seed.stopped, one_seed.finished
     assert stopped["code"] == reproduce.STOPPED
     st = stopped["stages"]
     assert st["ddpg"]["status"] == "stopped" and "table1" not in st
@@ -161,7 +162,7 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(one_seed
 def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(one_seed, folders):
     """--seeds 1, then --seeds 2: seed 0 is not trained again, seed 1 is trained in its own
     run, and Table I covers both; seed 0's rows are the episodes it had alone."""
-    assert one_seed[3] == 0
+    assert one_seed.finished == 0
     run_dir, out = _from(one_seed, folders)
     alone = report.load_outcomes(out / "table1_outcomes.npz")
     stamp = (out / "seeds" / "seed0" / "export").stat().st_mtime_ns
