@@ -35,7 +35,16 @@ def test_impl_and_its_settings_are_validated():
         EnvConfig(warp_contacts=0).validate()
     with pytest.raises(ConfigError, match=r"env\.max_contact_points: MuJoCo Warp ignores it"):
         EnvConfig(impl="warp", max_contact_points=8).validate()
+    with pytest.raises(ConfigError, match=r"env\.warp_graph: must be one of"):
+        EnvConfig(warp_graph="cuda").validate()
     assert EnvConfig().impl == "jax"
+
+
+@needs_warp
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="a GPU runs Warp's graphs")
+def test_warp_graph_that_needs_cuda_stops_before_compiling_on_a_cpu():
+    with pytest.raises(ConfigError, match=r"env\.warp_graph: 'warp' needs a GPU"):
+        E.GraspEnv(EnvConfig(impl="warp", warp_graph="warp", camera=CAM))
 
 
 @pytest.mark.skipif(HAVE_WARP, reason="checks the error where MuJoCo Warp is missing")

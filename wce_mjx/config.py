@@ -50,6 +50,7 @@ class CameraConfig:
 
 
 IMPLS = ("jax", "warp", "native")  # EnvConfig.impl
+WARP_GRAPHS = ("auto", "jax", "warp", "warp_staged", "none")  # EnvConfig.warp_graph
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +79,10 @@ class EnvConfig:
     # (one pool that all its worlds share) and njmax = 4 x this constraint rows per world (a
     # pyramidal condim-3 contact is 4 rows). Grasps touch at most ~40 (docs/warp.md).
     warp_contacts: int = 64
+    # impl="warp" only: who captures the CUDA graph of MuJoCo Warp's FFI calls
+    # (warp.JaxCallableGraphMode): "auto" (MJX's choice: "jax" on a CPU, "warp" on a GPU),
+    # "jax", "warp", "warp_staged" (these two need a GPU) or "none" (no graph).
+    warp_graph: str = "auto"
     # the object set (wce_mjx.blocks; docs/objects.md): a set file, relative to the working
     # directory or the repo root; "" = the paper's 18 blocks (assets/blocks.json)
     objects: str = ""
@@ -107,6 +112,8 @@ class EnvConfig:
         _check(self.impl in IMPLS, f"{prefix}.impl", f"must be one of {IMPLS}, got {self.impl!r}")
         _check(self.warp_contacts >= 1, f"{prefix}.warp_contacts",
                f"must be >= 1, got {self.warp_contacts}")
+        _check(self.warp_graph in WARP_GRAPHS, f"{prefix}.warp_graph",
+               f"must be one of {WARP_GRAPHS}, got {self.warp_graph!r}")
         if self.impl == "warp":
             _check(self.max_contact_points == -1, f"{prefix}.max_contact_points",
                    "MuJoCo Warp ignores it: keep -1 with impl=warp")

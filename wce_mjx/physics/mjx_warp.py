@@ -64,6 +64,18 @@ def require() -> Any:
     return mjx
 
 
+def graph_mode(name: str) -> Any:
+    """EnvConfig.warp_graph -> `mjx.put_model`'s graph_mode (None: MJX's own choice);
+    ConfigError where JAX's backend cannot run it (Warp's own graphs need CUDA)."""
+    if name == "auto":
+        return None
+    if name.startswith("warp") and jax.default_backend() == "cpu":
+        raise ConfigError(f"env.warp_graph: {name!r} needs a GPU (Warp captures CUDA graphs); "
+                          "on a CPU use 'auto', 'jax' or 'none'")
+    from mujoco.mjx.warp import types as mjxw_types
+    return getattr(mjxw_types.GraphMode, name.upper())
+
+
 def _quiet(mx: Any) -> Any:
     """The model with MuJoCo Warp's iteration-limit prints off (at 4 Newton iterations every
     step reaches the limit by design); its buffer-overflow prints stay on."""
@@ -155,7 +167,8 @@ class WarpWorld:
         self.mj_model, self.owner = combined_model(spec0, [list(p) for p in parts])
         self._models = models
         self._check_combined(models)
-        self.mx = _quiet(mjx.put_model(self.mj_model, impl="warp"))
+        self.mx = _quiet(mjx.put_model(self.mj_model, impl="warp",
+                                       graph_mode=graph_mode(config.warp_graph)))
         self._mw = [mjx.put_model(m, impl="warp") for m in models]
         m0 = models[0]
         ours = np.flatnonzero(self.owner < 0)
