@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from wce_mjx import blocks, cli, report, stats
-from wce_mjx.config import EvalConfig, TrainConfig
+from wce_mjx.config import EnvConfig, EvalConfig, TrainConfig
 from wce_mjx.lab import compare
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -179,6 +179,32 @@ def test_a_config_written_before_an_env_field_pairs_at_its_default(tmp_path):
     (b / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit):
         compare.main([f"off={a}", f"old={b}", "--out", str(tmp_path / "out2")])
+
+
+def test_a_run_trained_on_another_set_pairs_where_evaluated_on_the_catalog(tmp_path):
+    """A run trained on assets/polycubes.json (issue 37's preset) and evaluated with --blocks
+    assets/blocks.json: the table's meta names the set evaluated on, so the run pairs with
+    the catalog's runs; a meta without it (evaluated on its own set) does not."""
+    params = {"config": TrainConfig(env=EnvConfig(objects="assets/polycubes.json")),
+              "seeds": [0]}
+    meta = report.meta_for(tmp_path, EvalConfig(), params, 0.0, objects="assets/blocks.json")
+    assert meta["objects"] == {"set": "assets/blocks.json",
+                               "trained_with": "assets/polycubes.json"}
+    assert "objects" not in report.meta_for(tmp_path, EvalConfig(), params, 0.0,
+                                            objects="assets/polycubes.json")
+    assert "Objects: assets/blocks.json" in report.table1_markdown(
+        stats.summarise(rewards(), PAPER), meta)
+    a = make_run(tmp_path / "a", rewards())
+    b = make_run(tmp_path / "b", rewards())
+    cfg = json.loads((b / "config.json").read_text())
+    cfg["env"]["objects"] = "assets/polycubes.json"
+    (b / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(SystemExit):
+        compare.main([f"off={a}", f"poly={b}", "--out", str(tmp_path / "out")])
+    table = json.loads((b / "table1.json").read_text())
+    table["meta"]["objects"] = meta["objects"]
+    (b / "table1.json").write_text(json.dumps(table))
+    assert compare.main([f"off={a}", f"poly={b}", "--out", str(tmp_path / "out2")]) == 0
 
 
 def test_curves_one_row_per_mode_and_iteration(tmp_path):

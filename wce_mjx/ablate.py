@@ -57,7 +57,8 @@ def _main(args: Any) -> int:
     cfg, (env, nets, params, run_dirs) = evaluate.parse_run(args)
     t0 = time.time()
     rewards = evaluate.evaluate(env, nets, params, cfg, VARIANTS, devices=args.devices)
-    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0, env.config.impl)
+    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0, env.config.impl,
+                           env.config.objects)
     out = evaluate.out_dir(args, run_dirs)
     md, written = write(out, rewards, env.objects, cfg, meta)
     print(md)

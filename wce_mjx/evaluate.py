@@ -125,7 +125,8 @@ class Resumable:
 
     def meta(self, wall_s: float) -> dict[str, Any]:
         """`report.meta_for` of these runs, parameters and EvalConfig."""
-        return report.meta_for(self.run_dirs, self.cfg, self.params, wall_s)
+        return report.meta_for(self.run_dirs, self.cfg, self.params, wall_s,
+                               objects=self.env.config.objects)
 
 
 def out_dir(args: argparse.Namespace, run_dirs: tuple[Path, ...]) -> Path:
@@ -191,7 +192,8 @@ def _main(args: argparse.Namespace) -> int:
     t0 = time.time()
     rewards = evaluate(env, nets, params, cfg, approaches, devices=args.devices)
     summary = stats.summarise(rewards, objects=env.objects)
-    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0, env.config.impl)
+    meta = report.meta_for(run_dirs, cfg, params, time.time() - t0, env.config.impl,
+                           env.config.objects)
     out = out_dir(args, run_dirs)
     markdown = report.table1_markdown(summary, meta)
     report.write_results(out, "table1", summary, meta, markdown, rewards)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import cli, runs, stats
+from wce_mjx import blocks, cli, runs, stats
 from wce_mjx.config import EvalConfig
 
 PAPER_TABLE1 = {  # (train %, train ci, test %, test ci), Table I of the paper
@@ -48,12 +48,16 @@ def load_outcomes(path: Path | str) -> dict[str, np.ndarray]:
 
 
 def meta_for(run_dirs: Path | tuple[Path, ...], cfg: EvalConfig, params: dict[str, Any],
-             wall_s: float, physics: str | None = None) -> dict[str, Any]:
+             wall_s: float, physics: str | None = None, objects: str | None = None
+             ) -> dict[str, Any]:
     """Provenance of an evaluation of one run or of several runs of one experiment
     (`params`: what `params.load_runs` gave): the run's name, the seeds evaluated, how far
     each phase trained ({phase: [iteration reached, iterations]}), card, date, commit;
     `physics`: the EnvConfig.impl that simulated the evaluation's grasps, recorded (and
-    named in the tables) where it is not the one the run trained with."""
+    named in the tables) where it is not the one the run trained with; `objects`: the object
+    set evaluated on (`EnvConfig.objects`), likewise recorded where it is not the run's own
+    (e.g. a run trained on assets/polycubes.json evaluated on the catalog: `lab.compare` pairs
+    it with the catalog's runs)."""
     dirs = (run_dirs,) if isinstance(run_dirs, Path) else tuple(run_dirs)
     seeds = list(params.get("seeds", []))
     out = {"run": runs.runs_name(dirs), "episodes": cfg.episodes, "seeds": len(seeds),
@@ -65,14 +69,20 @@ def meta_for(run_dirs: Path | tuple[Path, ...], cfg: EvalConfig, params: dict[st
     trained_with = params["config"].env.impl if "config" in params else None
     if physics is not None and physics != trained_with:
         out["physics"] = {"impl": physics, "trained_with": trained_with}
+    trained_on = params["config"].env.objects if "config" in params else None
+    if (objects is not None and trained_on is not None
+            and blocks.resolve(objects) != blocks.resolve(trained_on)):
+        out["objects"] = {"set": objects, "trained_with": trained_on}
     return out
 
 
 def _physics(meta: dict[str, Any]) -> str:
     """' Grasps simulated with X (the run trained with Y).' where they differ, else ''."""
-    ph = meta.get("physics")
-    return (f" Grasps simulated with impl {ph['impl']} (the run trained with "
-            f"{ph['trained_with']}).") if ph else ""
+    ph, ob = meta.get("physics"), meta.get("objects")
+    return ((f" Grasps simulated with impl {ph['impl']} (the run trained with "
+             f"{ph['trained_with']}).") if ph else "") + (
+        (f" Objects: {ob['set']} (the run trained on {ob['trained_with'] or 'the catalog'}).")
+        if ob else "")
 
 
 def _seeds(meta: dict[str, Any]) -> str:

@@ -36,6 +36,7 @@ must match, or the command stops before computing anything.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import sys
@@ -44,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from wce_mjx import cli, figures, report, runs, stats
+from wce_mjx import blocks, cli, figures, report, runs, stats
 from wce_mjx.config import ConfigError
 
 RUNS = runs.RUNS
@@ -111,8 +112,9 @@ def check_pairable(runs: list[dict[str, Any]]) -> None:
                 f"({', '.join(f'{k}: {a.get(k)} vs {b.get(k)}' for k in diff)}): its episodes "
                 f"do not pair up; re-evaluate with the same wce_mjx.evaluate flags")
         if ref_env is not None and r["config"] is not None and ref_env != _env(r):
-            raise CompareError(f"{r['label']} and {ref['label']} were trained with different env "
-                               f"configs (config.json 'env'): the placements differ")
+            raise CompareError(f"{r['label']} and {ref['label']} were evaluated in different env "
+                               f"configs (config.json 'env', with the object set evaluated on): "
+                               f"the placements differ")
         ia, ib = ref["outcomes"]["_block_ids"], r["outcomes"]["_block_ids"]
         if ia.shape != ib.shape or not np.array_equal(ia, ib):
             raise CompareError(f"{r['label']}: block ids of the episodes differ from "
@@ -188,9 +190,13 @@ def _mask(run: dict[str, Any], block_ids: np.ndarray, split: str) -> np.ndarray:
 
 
 def _env(run: dict[str, Any]) -> Any:
-    """The run's EnvConfig from its config.json, fields it predates at their defaults (as
-    the run was trained: `runs.load_config`)."""
-    return runs.load_config(Path(run["metrics"]).parent).env
+    """The EnvConfig of the run's evaluation: its config.json's, fields it predates at their
+    defaults (as the run was trained: `runs.load_config`), with the object set the evaluation
+    ran on (its meta's "objects", where not the run's own: e.g. `--blocks assets/blocks.json`
+    for a run trained on assets/polycubes.json) as the file it resolves to."""
+    env = runs.load_config(Path(run["metrics"]).parent).env
+    objects = run["meta"].get("objects", {}).get("set", env.objects)
+    return dataclasses.replace(env, objects=str(blocks.resolve(objects)))
 
 
 def _train_field(run: dict[str, Any], key: str) -> Any:
