@@ -11,7 +11,9 @@ project's own commands:
                                on held-out placements, with the critic's ROC AUC on 1,000
                                uniform random grasps of the training blocks)
   python -m wce_mjx.evaluate  (DDPG, CE = the critic alone, DDPG-WCE; 20 episodes per block
-                               on Table I's placements: 140 training, 220 test episodes)
+                               on Table I's placements: 140 training, 220 test episodes; an
+                               arm trained on another set is evaluated on the catalog,
+                               EVAL_FLAGS)
 
 (plus SL for the arms that train it: `sl`, `sl-12800`, whose DDPG is cut to 640 iterations,
 DDPG_ITERATIONS) and writes learning_check.{md,json} under --out: per arm the critic's AUC,
@@ -94,7 +96,18 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     "native": [*G16, "--env.impl", "native"],
     # issue 37's ensemble A/B in the native world, beside "native" (4x faster than ens5)
     "ens5-native": [*G16, "--net.critic_ensemble", "5", "--env.impl", "native"],
+    # issue 37's separate preset, never the paper's: the defaults trained on
+    # assets/polycubes.json, the paper's 7 training blocks and 40 generated polycubes
+    # (assets/make_polycubes.py; none is, or shows from above, a test, novel or validation
+    # shape), sampled uniformly, so the paper's 7 get 7/47 of the episodes. Its Table I is
+    # evaluated on the catalog (EVAL_FLAGS), so its train column is the paper's 7 blocks and
+    # its placements are every other arm's; its progress evaluations (the "actor, held out"
+    # column, the critic AUC) average all 47 training objects: experiments/lcb_sweep.py's
+    # heldout set is its number on the paper's 7, beside validation.json and novel.json
+    "poly": [*G16, "--env.objects", "assets/polycubes.json"],
 }
+# arms whose Table I is evaluated with these wce_mjx.evaluate flags (default: the run's own set)
+EVAL_FLAGS: dict[str, list[str]] = {"poly": ["--blocks", "assets/blocks.json"]}
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
 
@@ -124,8 +137,8 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
     train_s = time.time() - t0
     approaches = ("SL", *APPROACHES) if trains_sl(ARMS[arm]) else APPROACHES
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
-                    "--approaches", ",".join(approaches), "--out", str(res)], check=True,
-                   cwd=ROOT)
+                    "--approaches", ",".join(approaches), *EVAL_FLAGS.get(arm, []),
+                    "--out", str(res)], check=True, cwd=ROOT)
     for f in ("metrics.jsonl", "config.json"):  # for wce_mjx.lab.compare
         shutil.copy(run_dir / f, res / f)
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
@@ -133,6 +146,7 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
     last = [r for r in recs if r["phase"] == "ddpg" and r["iteration"] > iterations // 2]
     table = json.loads((res / "table1.json").read_text())
     row = {"arm": arm, "seed": seed, "iterations": iterations, "flags": ARMS[arm],
+           "eval_flags": EVAL_FLAGS.get(arm, []),
            "critic_auc": evals[-1].get("critic_auc"), "progress_evals": evals,
            "collected_success_2nd_half": sum(r["explore_reward"] for r in last) / len(last),
            "train_wall_s": train_s}
@@ -169,7 +183,8 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
             f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | {held} | "
             + " | ".join(f"{pct(r[f'{a}_train'])} / {pct(r[f'{a}_test'])}" for a in APPROACHES)
             + f" | {sl} | {pct(r['collected_success_2nd_half'])} | {r['train_wall_s']:.0f} s |")
-    flags = {r["arm"]: " ".join(r["flags"]) for r in rows}
+    flags = {r["arm"]: " ".join(r["flags"]) + (f" (evaluate: {' '.join(r['eval_flags'])})"
+                                                if r.get("eval_flags") else "") for r in rows}
     lines += ["", "Each arm's own flags (on top of the shared small run):", ""]
     lines += [f"- {arm}: `{f}`" for arm, f in flags.items()]
     return "\n".join(lines) + "\n"
