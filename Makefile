@@ -30,7 +30,7 @@ test-slow: setup
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup tests
 
 lint: setup
-	$(VENV)/bin/ruff check wce_mjx tests experiments
+	$(VENV)/bin/ruff check wce_mjx tests experiments assets
 
 bench: setup
 	$(PY) -m wce_mjx.lab.bench $(ARGS)

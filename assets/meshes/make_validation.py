@@ -1,4 +1,5 @@
-"""Writes the validation set's mesh files (assets/validation.json): python assets/meshes/make_validation.py
+"""Writes the validation set's mesh files (assets/validation.json):
+python assets/meshes/make_validation.py
 
 ring.stl: a 16-sided ring (annulus), 7 cm across outside, 3.6 cm inside, 3 cm tall:
     non-convex (CoACD splits it into convex parts).
