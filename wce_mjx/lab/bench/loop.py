@@ -7,7 +7,8 @@ blocks: the actor and DDPG-WCE, plus the critic's AUC on 1,000 uniform random gr
 Table I (DDPG, CE, DDPG-WCE at 20 placements per block). This times, per physics
 implementation (`--impls`):
   collect     one collection round (reset, render, actor, exploration, the grasps)
-  grasps      the grasps alone, at the round's batch (num_envs) and the evaluation's (360)
+  grasps      the grasps alone, at the round's batch (num_envs) and the evaluation's call
+              (360 states, in calls of at most `evaluator.grasp_batch` worlds: 256 on a CPU)
   update      one DDPG update jitted alone, with the actor's shift and without it
   updates     the round's 32 updates in one lax.scan (as training runs them)
   search      DDPG-WCE's search over 360 states (Table I's per-approach batch)
@@ -74,13 +75,17 @@ def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",)
             add("collect", impl, first, s, ROUNDS, num_envs=cfg.ddpg.num_envs)
         env = task.env
         ep = evaluator.make_episodes(env, EvalConfig(episodes=20))
-        for n in (cfg.ddpg.num_envs, EVAL_STATES):
+        # the evaluation grasps its 360 states in calls of evaluator.grasp_batch worlds (on a
+        # CPU at most 256: a larger vmapped grasp can hang there), the last one padded
+        n_eval = evaluator.grasp_batch(EVAL_STATES)
+        per_eval = -(-EVAL_STATES // n_eval)
+        for n in (cfg.ddpg.num_envs, n_eval):
             st = jax.tree_util.tree_map(lambda x, n=n: x[:n], ep.states)
             acts = jax.random.uniform(jax.random.PRNGKey(2), (n, 3), minval=-1, maxval=1)
             grasp = jax.jit(lambda a, st=st, env=env: batch_grasp(env, st, a)[0])
             first, s = time_call(grasp, acts, reps)
             calls = ROUNDS if n == cfg.ddpg.num_envs else (
-                PROGRESS_CALLS * 2 + TABLE_APPROACHES)
+                (PROGRESS_CALLS * 2 + TABLE_APPROACHES) * per_eval)
             add(f"grasps x{n}", impl, first, s, calls)
         if impl != impls[0]:
             continue  # the networks do not depend on the physics
