@@ -19,6 +19,9 @@ from wce_mjx import env as E
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig
 from wce_mjx.lab import native
 
+# the module's fixtures compile large programs: one pytest-xdist worker builds them once
+pytestmark = pytest.mark.xdist_group("test_env")
+
 BATCH = 64
 I3 = 3
 N_RANDOM_I3 = 4

@@ -21,6 +21,9 @@ from wce_mjx import search as S
 from wce_mjx.config import CameraConfig, ConfigError, EnvConfig, NetworkConfig, SearchConfig
 from wce_mjx.networks import make_networks
 
+# the module's fixtures compile large programs: one pytest-xdist worker builds them once
+pytestmark = pytest.mark.xdist_group("test_search")
+
 # ----------------------------------------------------------------------------- helpers
 
 
