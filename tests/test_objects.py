@@ -175,6 +175,8 @@ BAD = [  # (entries or top-level fields, the expected message fragment)
     ([{**CUBE_OK, "grasps": [[10, 0, 0]]}], "'grasps': grasp [10, 0, 0] lies"),
     ([{"id": 1, "name": "m", "split": "test", "mesh": "missing.stl"}], "'mesh': no such file"),
     ([], "'blocks': must be a non-empty list"),
+    ([{**CUBE_OK, "weight": 0}], "'weight': must be a finite number > 0"),
+    ([{**CUBE_OK, "weight": "2"}], "'weight': must be a finite number > 0"),
 ]
 
 
@@ -205,7 +207,10 @@ def test_invalid_meshes_and_top_level_fields(tmp_path):
     for top, message in (({"cube_m": 0.04}, "'cube_m': must be 0.05"),
                          ({"max_cells": 0}, "'max_cells': must be an integer >= 1"),
                          ({"include": "set.json"}, "\"include\" loops back"),
-                         ({"units": "cm"}, "'units': unknown field")):
+                         ({"units": "cm"}, "'units': unknown field"),
+                         ({"include_weight": 2}, "'include_weight': needs an \"include\""),
+                         ({"include": str(NOVEL), "include_weight": -1},
+                          "'include_weight': must be a finite number > 0")):
         path = write_set(tmp_path, [CUBE_OK], **top)
         with pytest.raises(blocks.ObjectSetError, match=message):
             blocks.load(path)
@@ -277,3 +282,34 @@ def test_ablation_reports_the_novel_split(tmp_path):
     assert rates["CE"][25] == pytest.approx(r["CE"][0, ids == 25].mean())
     figures.ablation_bars(rates, "novel", tmp_path / "novel.png", "novel", objs)
     assert (tmp_path / "novel.png").stat().st_size > 1000
+
+
+def test_training_draws_objects_by_their_weights(tmp_path):
+    """`weight` and `include_weight` set how often training draws each training object;
+    without them it draws uniformly (the catalog), with the same draws as before weights."""
+    from wce_mjx.task import GraspTask
+
+    top = {"include": str(ROOT / "assets" / "blocks.json"), "include_weight": 3}
+    path = write_set(tmp_path, [{**CUBE_OK, "id": 40, "split": "train", "weight": 2}], **top)
+    s = blocks.load(path)
+    paper = blocks.paper()
+    assert s.train_ids == (*paper.train_ids, 40)
+    assert s.train_weights == (3.0,) * len(paper.train_ids) + (2.0,)
+    assert set(paper.train_weights) == {1.0}
+    env = E.GraspEnv(EnvConfig(objects=str(path), camera=CAM))
+    task = GraspTask(env)
+    assert task.block_weights == s.train_weights
+    n = 40_000
+    ids = np.asarray(jax.jit(lambda k: task.reset(k, n).block_id)(jax.random.PRNGKey(0)))
+    share = float(np.mean(ids == 40))
+    assert abs(share - 2 / (3 * len(paper.train_ids) + 2)) < 0.01, share  # 0.087
+    # explicit ids are drawn uniformly; weights must match the ids
+    assert GraspTask(env, block_ids=(1, 40)).block_weights == ()
+    with pytest.raises(ValueError, match="block_weights: 2 numbers > 0"):
+        GraspTask(env, block_ids=(1, 40), block_weights=(1.0,))
+    # equal weights take the uniform draw (the catalog's training draws are unchanged)
+    cat = GraspTask(E.GraspEnv(EnvConfig(camera=CAM)))
+    key = jax.random.PRNGKey(1)
+    uniform = jax.random.choice(jax.random.split(key)[0],
+                                jnp.asarray(paper.train_ids, jnp.int32), (64,))
+    np.testing.assert_array_equal(np.asarray(cat.reset(key, 64).block_id), np.asarray(uniform))

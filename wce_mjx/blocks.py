@@ -79,6 +79,7 @@ class Block:
     parts: tuple[np.ndarray, ...] = ()  # a mesh's convex parts: vertices float [v, 3], m
     mesh_file: str = ""  # the mesh's file ("" for a polycube)
     surface: trimesh.Trimesh | None = None  # a mesh's watertight surface, block frame
+    weight: float = 1.0  # relative sampling weight among the training objects (training only)
 
     @property
     def n_cubes(self) -> int:
@@ -262,7 +263,8 @@ def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float]:
     top = _Where(path)
     if not isinstance(data, dict):
         raise top.fail("blocks", "the file must hold a JSON object with a \"blocks\" list")
-    known = {"description", "cube_m", "density_kg_m3", "max_cells", "include", "blocks"}
+    known = {"description", "cube_m", "density_kg_m3", "max_cells", "include",
+             "include_weight", "blocks"}
     extra = sorted(set(data) - known)
     if extra:
         raise top.fail(extra[0], f"unknown field (known: {', '.join(sorted(known))})")
@@ -285,7 +287,12 @@ def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float]:
         if abs(inner_density - float(density)) > 1e-9:
             raise top.fail("density_kg_m3", f"{density} differs from the included set's "
                            f"{inner_density}")
-        out += inner
+        w = data.get("include_weight", 1.0)
+        if not _positive(w):
+            raise top.fail("include_weight", f"must be a finite number > 0, got {w!r}")
+        out += [dataclasses.replace(b, weight=b.weight * float(w)) for b in inner]
+    elif "include_weight" in data:
+        raise top.fail("include_weight", "needs an \"include\"")
     entries = data.get("blocks")
     if not isinstance(entries, list) or (not entries and not out):
         raise top.fail("blocks", "must be a non-empty list of objects")
@@ -293,7 +300,8 @@ def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float]:
         where = _Where(path, e, n)
         if not isinstance(e, dict):
             raise where.fail("blocks", f"every object must be a JSON object, got {e!r}")
-        allowed = {"id", "name", "split", "cells", "mesh", "scale", "grasps", "description"}
+        allowed = {"id", "name", "split", "cells", "mesh", "scale", "grasps", "weight",
+                   "description"}
         bad = sorted(set(e) - allowed)
         if bad:
             raise where.fail(bad[0], f"unknown field (known: {', '.join(sorted(allowed))})")
@@ -310,8 +318,16 @@ def _read(path: Path, seen: tuple[Path, ...]) -> tuple[list[Block], float]:
         if any(b.id == e["id"] for b in out):
             raise where.fail("id", f"duplicate id {e['id']} (ids must be unique in the set, "
                              "includes too)")
-        out.append(_make_block(e, where, float(density), path.parent, max_cells))
+        if "weight" in e and not _positive(e["weight"]):
+            raise where.fail("weight", f"must be a finite number > 0, got {e['weight']!r}")
+        block = _make_block(e, where, float(density), path.parent, max_cells)
+        out.append(dataclasses.replace(block, weight=float(e.get("weight", 1.0))))
     return out, float(density)
+
+
+def _positive(v: Any) -> bool:
+    return (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            and v > 0)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -353,6 +369,11 @@ class ObjectSet:
     @property
     def train_ids(self) -> tuple[int, ...]:
         return self.split_ids("train")
+
+    @property
+    def train_weights(self) -> tuple[float, ...]:
+        """The training objects' sampling weights (`Block.weight`), in `train_ids` order."""
+        return tuple(b.weight for b in self.blocks if b.split == "train")
 
     @property
     def test_ids(self) -> tuple[int, ...]:

@@ -27,11 +27,13 @@ def obs_shape(config: EnvConfig) -> tuple[int, int, int]:
 @dataclasses.dataclass(frozen=True)
 class GraspTask:
     """`n` grasp worlds, one-step episodes: `step` grasps, scores, and puts a fresh random
-    block of `block_ids` (default the set's training objects, the catalog's 7), uniform per
-    episode, in every world."""
+    block of `block_ids` (default the set's training objects, the catalog's 7) in every world,
+    drawn per episode in proportion to `block_weights` (default the objects' own `weight`s
+    for the default ids, else uniform)."""
 
     env: GraspEnv
     block_ids: tuple[int, ...] = ()  # () = env.objects.train_ids
+    block_weights: tuple[float, ...] = ()  # () = the objects' weights / uniform (above)
 
     def __post_init__(self) -> None:
         if not self.block_ids:
@@ -40,8 +42,14 @@ class GraspTask:
                 raise ValueError(f"{self.env.objects.path.name}: the object set has no "
                                  "training objects (split \"train\") to train on")
             object.__setattr__(self, "block_ids", ids)
+            if not self.block_weights:
+                object.__setattr__(self, "block_weights", self.env.objects.train_weights)
         for b in self.block_ids:
             self.env.objects.index(b)
+        w = self.block_weights
+        if w and (len(w) != len(self.block_ids) or not all(x > 0 for x in w)):
+            raise ValueError(f"block_weights: {len(self.block_ids)} numbers > 0 (one per "
+                             f"block id), got {w!r}")
     action_dim: int = ACTION_DIM
     critic_output: str = CRITIC_OUTPUT
     periodic_dims: tuple[int, ...] = (2,)  # yaw: the gripper is symmetric under a half turn
@@ -52,7 +60,9 @@ class GraspTask:
 
     def reset(self, key: chex.PRNGKey, n: int) -> Any:
         k_id, k_pose = jax.random.split(key)
-        ids = jax.random.choice(k_id, jnp.asarray(self.block_ids, jnp.int32), (n,))
+        w = self.block_weights
+        p = None if not w or len(set(w)) == 1 else jnp.asarray(w, jnp.float32) / sum(w)
+        ids = jax.random.choice(k_id, jnp.asarray(self.block_ids, jnp.int32), (n,), p=p)
         return jax.vmap(self.env.reset)(jax.random.split(k_pose, n), ids)
 
     def observe(self, carry: Any) -> jax.Array:
