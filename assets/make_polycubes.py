@@ -307,9 +307,12 @@ def pick(pool: dict[int, list[Shape]], count: int, seed: int) -> dict[int, list[
 
 
 def build(count: int = 40, seed: int = 0, held_out_footprints_ok: bool = False,
-          out: Path = ROOT / "assets" / "polycubes.json") -> tuple[dict, list[str]]:
+          out: Path = ROOT / "assets" / "polycubes.json",
+          paper_share: float | None = None) -> tuple[dict, list[str]]:
     """(the set file's JSON object, the report lines) of the file to write at `out` (its
-    include of blocks.json is relative to it)."""
+    include of blocks.json is relative to it). paper_share: the share of training episodes
+    on the paper's training blocks (their `include_weight`); None: every training object
+    alike."""
     free = enumerate_free(max(CELLS))
     held = held_out()
     held_fp = held_out_footprints()
@@ -375,6 +378,18 @@ def build(count: int = 40, seed: int = 0, held_out_footprints_ok: bool = False,
     include = os.path.relpath(ROOT / "assets" / "blocks.json", Path(out).resolve().parent)
     data = {"description": desc, "include": include, "cube_m": blocks.CUBE,
             "density_kg_m3": 1000.0, "blocks": entries}
+    if paper_share is not None:
+        n_paper = len(blocks.paper().train_ids)
+        w = paper_share / (1 - paper_share) * len(entries) / n_paper
+        data["include_weight"] = w
+        data["description"] = desc.replace(
+            "all split train (", f"all split train, and training draws {paper_share:g} of its "
+            f"episodes from the paper's {n_paper} training blocks (include_weight {w:.6g}: "
+            f"each of them {w:.6g} times as often as a generated block) (", 1).replace(
+            f"--count {count} --seed {seed}",
+            f"--count {count} --seed {seed} --paper-share {paper_share:g} --out {Path(out).name}"
+            if Path(out).name != "polycubes.json" else
+            f"--count {count} --seed {seed} --paper-share {paper_share:g}", 1)
     return data, lines
 
 
@@ -400,12 +415,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="exclude only congruent shapes: let a generated block rest showing a "
                         "held-out polycube's top view (e.g. a novel pentomino with a cube on "
                         "top), which the default forbids")
+    p.add_argument("--paper-share", type=float, default=None,
+                   help="the share of training episodes drawn from the paper's 7 training "
+                        "blocks (0 < share < 1; default: every training object alike)")
     p.add_argument("--out", default=str(ROOT / "assets" / "polycubes.json"))
     args = p.parse_args(argv)
     if args.count < 1:
         p.error(f"--count: must be >= 1, got {args.count}")
+    if args.paper_share is not None and not 0 < args.paper_share < 1:
+        p.error(f"--paper-share: must be in (0, 1), got {args.paper_share}")
     out = Path(args.out)
-    data, lines = build(args.count, args.seed, args.allow_held_out_footprints, out)
+    data, lines = build(args.count, args.seed, args.allow_held_out_footprints, out,
+                        args.paper_share)
     out.write_text(render(data))
     s = blocks.load(out)  # the repo's loader validates what was written
     print("\n".join(lines))

@@ -105,9 +105,13 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # column, the critic AUC) average all 47 training objects: experiments/lcb_sweep.py's
     # heldout set is its number on the paper's 7, beside validation.json and novel.json
     "poly": [*G16, "--env.objects", "assets/polycubes.json"],
+    # the same objects, with half of the training episodes drawn from the paper's 7 blocks
+    # (assets/polycubes-half.json: their include_weight), so their critic keeps its share
+    "poly-half": [*G16, "--env.objects", "assets/polycubes-half.json"],
 }
 # arms whose Table I is evaluated with these wce_mjx.evaluate flags (default: the run's own set)
-EVAL_FLAGS: dict[str, list[str]] = {"poly": ["--blocks", "assets/blocks.json"]}
+EVAL_FLAGS: dict[str, list[str]] = {a: ["--blocks", "assets/blocks.json"]
+                                    for a in ("poly", "poly-half")}
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
 

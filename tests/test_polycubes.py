@@ -174,3 +174,25 @@ def test_the_generator_writes_the_file_again():
     free = gen.enumerate_free(6)  # the known counts of free polycubes (mirror images merged)
     assert [len(free[n]) for n in range(1, 7)] == [1, 1, 2, 7, 23, 112]
     assert "40 (seed 0): 0 of 3 cubes, 1 of 4 cubes, 4 of 5 cubes, 35 of 6 cubes" in lines[-2]
+
+
+def test_the_half_share_file_is_the_same_set_with_the_papers_blocks_weighted():
+    """assets/polycubes-half.json: the same objects as polycubes.json, and training draws half
+    of its episodes from the paper's 7 training blocks (their include_weight)."""
+    half, full = blocks.load(ROOT / "assets" / "polycubes-half.json"), blocks.load(POLY)
+    assert half.ids == full.ids and half.train_ids == full.train_ids
+    for a, b in zip(half.blocks, full.blocks, strict=True):
+        assert a.cells == b.cells and a.grasps == b.grasps and a.split == b.split
+    paper = set(blocks.paper().train_ids)
+    w = dict(zip(half.train_ids, half.train_weights, strict=True))
+    share = sum(v for k, v in w.items() if k in paper) / sum(w.values())
+    assert math.isclose(share, 0.5, rel_tol=1e-12)
+    assert {v for k, v in w.items() if k not in paper} == {1.0}
+    assert set(full.train_weights) == {1.0}
+    spec = importlib.util.spec_from_file_location("make_polycubes",
+                                                  ROOT / "assets" / "make_polycubes.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    path = ROOT / "assets" / "polycubes-half.json"
+    data, _ = gen.build(40, 0, out=path, paper_share=0.5)
+    assert gen.render(data) == path.read_text()
