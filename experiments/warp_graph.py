@@ -20,24 +20,12 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from wce_mjx import env as E
 from wce_mjx.config import WARP_GRAPHS, EnvConfig
 from wce_mjx.lab.bench.report import record
-
-BLOCK = 3  # I3, as bench world
-
-
-def i3_batch(env: E.GraspEnv, n: int, seed: int = 0) -> tuple[E.State, jax.Array]:
-    """n placements of I3 (uniform over the workspace, any yaw) and its predefined grasp."""
-    rng = np.random.default_rng(seed)
-    h = env.config.workspace_half
-    pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
-                     rng.uniform(-np.pi, np.pi, n)], 1).astype(np.float32)
-    states = E.State(block_id=jnp.full((n,), BLOCK, jnp.int32), pose=jnp.asarray(pose))
-    return states, E.pose_to_action(E.grasp_to_world(jnp.zeros((n, 3)), jnp.asarray(pose)))
+from wce_mjx.lab.bench.world import i3_batch
 
 
 def row(mode: str, n: int, reps: int) -> dict:

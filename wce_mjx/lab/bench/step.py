@@ -60,7 +60,7 @@ def scoped_stages() -> Iterator[None]:
 
 def profile_batch(env: E.GraspEnv, n: int, mixed: bool = False) -> dict[str, Any]:
     """Compile, time and trace one batch of n grasp episodes."""
-    states, actions = (world._mixed_batch if mixed else world._i3_batch)(env, n)
+    states, actions = (world.mixed_batch if mixed else world.i3_batch)(env, n)
     with scoped_stages():
         compiled = jax.jit(jax.vmap(env.grasp)).lower(states, actions).compile()
     ops = profile.op_names(compiled.as_text())

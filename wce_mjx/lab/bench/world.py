@@ -49,7 +49,8 @@ REPS = 3
 LABEL = {"jax": "mjx", "warp": "mjx-warp", "native": "native-world"}  # row impl per impl
 
 
-def _i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
+def i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
+    """n placements of I3 (uniform over the workspace, any yaw) and its predefined grasp."""
     rng = np.random.default_rng(seed)
     h = env.config.workspace_half
     pose = np.stack([rng.uniform(-h, h, n), rng.uniform(-h, h, n),
@@ -59,7 +60,7 @@ def _i3_batch(env: E.GraspEnv, n: int, seed: int = 0):
     return states, E.pose_to_action(g)
 
 
-def _mixed_batch(env: E.GraspEnv, n: int, seed: int = 0):
+def mixed_batch(env: E.GraspEnv, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     ids, gs = env.objects.all_grasps()
     k = rng.integers(0, len(ids), n)
@@ -84,7 +85,7 @@ def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None,
     """One row of the world's batch on env.config.impl; `compiled` (from an earlier row of the
     same batch size) skips the compile (compile_s is then reported as 0: the same executable
     serves every block mix)."""
-    states, actions = (_mixed_batch if mixed else _i3_batch)(env, n)
+    states, actions = (mixed_batch if mixed else i3_batch)(env, n)
     compile_s = 0.0
     if compiled is None:
         t = time.perf_counter()
@@ -102,7 +103,7 @@ def bench_mjx(env: E.GraspEnv, n: int, mixed: bool = False, compiled=None,
 def bench_native(env: E.GraspEnv, n: int, threads: int | None = None,
                  reps: int = REPS) -> dict:
     threads = threads or os.cpu_count() or 1
-    states, actions = _i3_batch(env, n)
+    states, actions = i3_batch(env, n)
     m = env.scene.model(BLOCK)
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
