@@ -333,3 +333,23 @@ def test_progress_line_when_output_is_not_a_terminal():
                                 "explore_reward": np.array([0.5, 0.7])}, ("critic_loss",))
     assert line.startswith("[ddpg] 3000/50000 (6%) 5.00 ms/it, ETA 3m55s;"), line
     assert "critic_loss 0.2" in line and "explore_reward 0.6" in line
+
+
+def test_runs_that_differ_only_in_name_or_seed_share_their_programs():
+    """train.build caches the phases per program_config: another seed's run, a renamed run
+    or one that saves at other iterations reuses the compiled init and chunk; a setting that
+    changes a program does not. (Nothing is compiled here.)"""
+    a = tiny_cfg()
+    _, _, pa = train.build(a)
+    b = dataclasses.replace(a, seed=3, run_name="other/seed3", preset="cpu",
+                            checkpoint_every=2 * a.checkpoint_every)
+    _, _, pb = train.build(b)
+    assert [p.name for p in pa] == ["ddpg", "sl"]
+    assert all(x.init is y.init and x.chunk is y.chunk for x, y in zip(pa, pb, strict=True))
+    ddpg_only = train.build(dataclasses.replace(a, train_sl=False))[2]
+    assert len(ddpg_only) == 1 and ddpg_only[0].chunk is pa[0].chunk
+    other_sl = train.build(dataclasses.replace(a, sl=dataclasses.replace(a.sl, lr=a.sl.lr / 2)))[2]
+    assert other_sl[0].chunk is pa[0].chunk and other_sl[1].chunk is not pa[1].chunk
+    longer = train.build(dataclasses.replace(a, chunk=2 * a.chunk, checkpoint_every=64))[2]
+    assert longer[0].chunk is not pa[0].chunk
+    assert train.program_config(b) == train.program_config(a) != a

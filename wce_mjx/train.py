@@ -131,27 +131,57 @@ def ddpg_chunk(trainer: Any, rounds: int, seeds: int, seed_vmap: int
 ProgressFn = Callable[[TrainConfig, GraspEnv, Networks], Callable[[Any], dict[str, np.ndarray]]]
 
 
-@functools.lru_cache(maxsize=8)
+def program_config(cfg: TrainConfig) -> TrainConfig:
+    """cfg with the fields that name a run or schedule its saving (preset, seed, run_name,
+    checkpoint_every), not its programs, set to their defaults: runs that differ only in them
+    (the seeds of `wce_mjx.reproduce`, each trained in a run of its own; a renamed run) share
+    one set of compiled programs in a process. The seeds' keys are the programs' inputs."""
+    d = TrainConfig()
+    return dataclasses.replace(cfg, preset=d.preset, seed=d.seed, run_name=d.run_name,
+                               checkpoint_every=d.checkpoint_every)
+
+
 def build(cfg: TrainConfig) -> tuple[GraspEnv, Networks, list[Phase]]:
     """Env, networks and the phases of a validated config, without a progress evaluator
-    (nothing is compiled here; cached per config, so a resumed run in the same process reuses
-    the compiled chunks)."""
-    env = GraspEnv(cfg.env)
-    task = GraspTask(env)
-    nets = params.networks(cfg)  # the networks `params.load` rebuilds the parameters with
-    trainer = ddpg.make_trainer(cfg.ddpg, nets, task)
-    rounds = cfg.chunk // cfg.ddpg.num_envs
-    seeds = functools.partial(over_seeds, seeds=cfg.phase_seeds("sl"), seed_vmap=cfg.seed_vmap)
-    phases = [Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
-                    jax.jit(ddpg_chunk(trainer, rounds, cfg.seeds, cfg.seed_vmap),
-                            donate_argnums=0),
-                    ("critic_loss", "actor_loss"))]
+    (nothing is compiled here). The phases are cached per `program_config` and phase, so a
+    resumed run, another seed's run or an SL-only run in the same process reuses the
+    compiled init and chunk programs."""
+    key = program_config(cfg)
+    env, nets = _world(key.env, key.net)
+    # each phase's key holds only what its programs read
+    phases = [_ddpg_phase(dataclasses.replace(key, train_sl=True, sl_seeds=0,
+                                              sl=SLConfig()))]
     if cfg.train_sl:
-        sl_trainer = sl.make_sl_trainer(cfg.sl, nets, env)
-        phases.append(Phase("sl", cfg.sl.iterations, jax.jit(seeds(sl_trainer.init)),
-                            jax.jit(seeds(lambda s: sl_trainer.chunk(s, cfg.chunk)),
-                                    donate_argnums=0), ("sl_loss",)))
+        phases.append(_sl_phase(dataclasses.replace(key, train_sl=True, ddpg=DDPGConfig(),
+                                                    sl_seeds=0, seeds=cfg.phase_seeds("sl"))))
     return env, nets, phases
+
+
+@functools.lru_cache(maxsize=8)
+def _world(env_cfg: EnvConfig, net_cfg: NetworkConfig) -> tuple[GraspEnv, Networks]:
+    env = GraspEnv(env_cfg)
+    return env, params.networks(TrainConfig(env=env_cfg, net=net_cfg))
+
+
+@functools.lru_cache(maxsize=8)
+def _ddpg_phase(cfg: TrainConfig) -> Phase:
+    env, nets = _world(cfg.env, cfg.net)
+    trainer = ddpg.make_trainer(cfg.ddpg, nets, GraspTask(env))
+    rounds = cfg.chunk // cfg.ddpg.num_envs
+    return Phase("ddpg", cfg.ddpg.iterations, jax.jit(jax.vmap(trainer.init)),
+                 jax.jit(ddpg_chunk(trainer, rounds, cfg.seeds, cfg.seed_vmap),
+                         donate_argnums=0),
+                 ("critic_loss", "actor_loss"))
+
+
+@functools.lru_cache(maxsize=8)
+def _sl_phase(cfg: TrainConfig) -> Phase:
+    env, nets = _world(cfg.env, cfg.net)
+    sl_trainer = sl.make_sl_trainer(cfg.sl, nets, env)
+    seeds = functools.partial(over_seeds, seeds=cfg.seeds, seed_vmap=cfg.seed_vmap)
+    return Phase("sl", cfg.sl.iterations, jax.jit(seeds(sl_trainer.init)),
+                 jax.jit(seeds(lambda s: sl_trainer.chunk(s, cfg.chunk)), donate_argnums=0),
+                 ("sl_loss",))
 
 
 def seed_keys(cfg: TrainConfig, phase: str) -> jax.Array:
@@ -281,10 +311,15 @@ def progress_line(name: str, it: int, total: int, wall_s: float, done: int,
             f"ETA {int(eta // 60)}m{int(eta % 60):02d}s; {vals}")
 
 
-@functools.lru_cache(maxsize=8)
 def progress_of(cfg: TrainConfig, progress_fn: ProgressFn) -> Callable[[Any], dict]:
-    """progress_fn(cfg, env, nets) over the run's own env and networks (cached, so a resumed
-    run in the same process reuses the compiled evaluation)."""
+    """progress_fn(cfg, env, nets) over the run's own env and networks (cached per
+    `program_config`, so a resumed run or another seed's run in the same process reuses the
+    compiled evaluation)."""
+    return _progress(program_config(cfg), progress_fn)
+
+
+@functools.lru_cache(maxsize=8)
+def _progress(cfg: TrainConfig, progress_fn: ProgressFn) -> Callable[[Any], dict]:
     env, nets, _ = build(cfg)
     return progress_fn(cfg, env, nets)
 
