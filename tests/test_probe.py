@@ -38,10 +38,13 @@ def test_critic_scores_log_losses():
 
 
 def test_probe_end_to_end_small(tmp_path):
+    """The probe's pipeline (collect, fit, held-out curve) on C MuJoCo, which compiles in a
+    second where MJX's grasp takes ~20 s; the physics implementations have tests of their own."""
     out = tmp_path / "p"
     assert probe.main(["--grasps", "64", "--heldout", "32", "--steps", "4", "--eval_every",
                        "2", "--batch_size", "16", "--collect_batch", "32",
-                       "--env.camera.image_size", "16", "--out", str(out)]) == 0
+                       "--env.camera.image_size", "16", "--env.impl", "native",
+                       "--out", str(out)]) == 0
     rep = json.loads((out / "probe.json").read_text())
     assert [r["step"] for r in rep["curve"]] == [2, 4]
     assert 0 <= rep["positives"] <= 64 and 0 <= rep["heldout_positives"] <= 32
