@@ -50,6 +50,23 @@ def test_params_vmap_over_seeds():
     assert jnp.allclose(out[1], single, atol=1e-6)
 
 
+def test_an_eager_call_is_one_program():
+    """init, actor, critic and critic_members are each one jitted program per networks and
+    shapes (an eager call compiles one program, not every op), and stay pure functions of
+    their inputs: jitted again from outside, they give the same values."""
+    nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(8,),
+                                       critic="paper"), (16, 16, 4), 3)
+    before = networks.Networks.critic._cache_size()
+    actor, critic = nets.init(jax.random.PRNGKey(0))
+    obs, a = jnp.zeros((2, 16, 16, 4), jnp.uint8), jnp.zeros((2, 3))
+    q = nets.critic(critic, obs, a)
+    nets.critic(critic, obs, a)
+    assert networks.Networks.critic._cache_size() == before + 1
+    np.testing.assert_allclose(q, jax.jit(lambda c: nets.critic(c, obs, a))(critic), atol=1e-6)
+    np.testing.assert_allclose(nets.actor(actor, obs), jax.jit(nets.actor)(actor, obs),
+                               atol=1e-6)
+
+
 def test_bfloat16_compute_keeps_float32_params():
     nets = make_networks(NetworkConfig(compute_dtype="bfloat16", critic="paper"), (32, 32, 4), 3)
     actor, _ = nets.init(jax.random.PRNGKey(0))

@@ -79,6 +79,13 @@ from wce_mjx.layers import (
 Params = Any  # a pytree of arrays
 
 
+def _one_program(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A Networks method as one jitted program (the networks static): called eagerly (tests,
+    figures, a CLI's single call) it compiles once instead of op by op; inside a jitted
+    caller it is inlined."""
+    return functools.partial(jax.jit, static_argnums=0)(method)
+
+
 @dataclasses.dataclass(frozen=True)
 class Networks:
     """The actor and critic as pure functions of (params, inputs).
@@ -104,6 +111,7 @@ class Networks:
     feature_ndim: int = 1  # trailing axes of one state's features (1: [F]; 3: image or map)
     ensemble: int = 1  # K critic members (NetworkConfig.critic_ensemble), stacked if K > 1
 
+    @_one_program
     def init(self, key: chex.PRNGKey) -> tuple[Params, Params]:
         """Fresh (actor_params, critic_params) for one agent (an ensemble's members from
         K splits of the critic's keys)."""
@@ -157,6 +165,7 @@ class Networks:
         h = self.trunk.apply(params["trunk"], obs)
         return self.actor_head.apply(params["head"], h)
 
+    @_one_program
     def actor(self, params: Params, obs: jax.Array) -> jax.Array:
         """Actions [B, action_dim] in [-1, 1] (tanh of the preactivation)."""
         return jnp.tanh(self.actor_preactivation(params, obs))
@@ -179,11 +188,13 @@ class Networks:
     def q_from_features(self, params: Params, h: jax.Array, a: jax.Array) -> jax.Array:
         return self.output(self.q_logit_from_features(params, h, a))
 
+    @_one_program
     def critic_members(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
         """Q of every member, [K, ...] (K = 1 for a single critic)."""
         q = self.q_from_features(params, self.features(params, obs), a)
         return q[None] if self.ensemble == 1 else q
 
+    @_one_program
     def critic(self, params: Params, obs: jax.Array, a: jax.Array) -> jax.Array:
         """Q [...]: the critic's, or an ensemble's mean over its members."""
         q = self.q_from_features(params, self.features(params, obs), a)
