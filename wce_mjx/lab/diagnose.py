@@ -19,6 +19,7 @@ Writes diagnose.json and diagnose.md into --out (default experiments/results/<ru
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -37,10 +38,11 @@ from wce_mjx.env import batch_grasp, batch_reset
 from wce_mjx.report import meta_for, unfinished_note
 
 
+@functools.partial(jax.jit, static_argnums=(0, 5, 7))
 def networks_report(nets: Any, actor: Any, critic: Any, obs: jax.Array, com_xy: jax.Array,
                     workspace_half: float, key: jax.Array, samples: int) -> dict[str, jax.Array]:
     """One seed's actor and critic on states obs [E, S, S, 4] whose block COMs are com_xy
-    [E, 2] (m): scalars, and the mean action [3]."""
+    [E, 2] (m): scalars, and the mean action [3] (one program per networks and shapes)."""
     a = nets.actor(actor, obs)  # [E, 3]
     e = obs.shape[0]
     uniform = jax.random.uniform(key, (e, samples, 3), minval=-1.0, maxval=1.0)
