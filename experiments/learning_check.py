@@ -108,10 +108,12 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # the same objects, with half of the training episodes drawn from the paper's 7 blocks
     # (assets/polycubes-half.json: their include_weight), so their critic keeps its share
     "poly-half": [*G16, "--env.objects", "assets/polycubes-half.json"],
+    # both of issue 37's levers together: poly's objects and ens5's five critics
+    "poly-ens5": [*G16, "--env.objects", "assets/polycubes.json", "--net.critic_ensemble", "5"],
 }
 # arms whose Table I is evaluated with these wce_mjx.evaluate flags (default: the run's own set)
 EVAL_FLAGS: dict[str, list[str]] = {a: ["--blocks", "assets/blocks.json"]
-                                    for a in ("poly", "poly-half")}
+                                    for a in ("poly", "poly-half", "poly-ens5")}
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
 
