@@ -23,6 +23,8 @@ All functions are pure and traceable (obs [B, S, S, C] uint8, action [B, 3]).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -47,6 +49,7 @@ def table_pixel(cam: CameraConfig) -> np.ndarray:
     return np.array([*rgb, 0], np.uint8)
 
 
+@functools.partial(jax.jit, static_argnames=("max_px",))
 def shift_images(obs: jax.Array, shifts: jax.Array, max_px: int, fill: np.ndarray) -> jax.Array:
     """Images [B, S, S, C] with their content moved down by shifts[:, 0] rows and right by
     shifts[:, 1] columns (int32 [B, 2], each in [-max_px, max_px]); uncovered pixels = fill."""
@@ -61,6 +64,7 @@ def shift_images(obs: jax.Array, shifts: jax.Array, max_px: int, fill: np.ndarra
     return jax.vmap(one)(obs, shifts)
 
 
+@functools.partial(jax.jit, static_argnames=("env",))
 def shift_actions(action: jax.Array, shifts: jax.Array, env: EnvConfig) -> jax.Array:
     """Actions [B, d] moved by the metric offset of pixel shifts [B, 2] (rows down, columns
     right): x += dc * PIXEL, y -= dr * PIXEL, in action units (/ workspace_half); the other
@@ -85,6 +89,7 @@ def block_centroid(obs: jax.Array, env: EnvConfig) -> tuple[jax.Array, jax.Array
     return jnp.stack([x, y], axis=-1), n > 0
 
 
+@functools.partial(jax.jit, static_argnames=("max_px", "env", "keep_action"))
 def random_shifts(key: jax.Array, obs: jax.Array, action: jax.Array, max_px: int,
                   env: EnvConfig, keep_action: bool = True) -> jax.Array:
     """Pixel shifts int32 [B, 2] (rows down, columns right), uniform over the whole pixels in
@@ -112,6 +117,7 @@ def random_shifts(key: jax.Array, obs: jax.Array, action: jax.Array, max_px: int
     return jnp.minimum(lo + jnp.floor(u * (hi - lo + 1)), hi).astype(jnp.int32)
 
 
+@functools.partial(jax.jit, static_argnames=("max_px", "env", "keep_action"))
 def augment(key: jax.Array, obs: jax.Array, action: jax.Array, max_px: int, env: EnvConfig,
             keep_action: bool = True) -> tuple[jax.Array, jax.Array]:
     """(obs, action) [B, ...] shifted together by `random_shifts`: the same grasp of the same

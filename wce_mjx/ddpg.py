@@ -36,6 +36,7 @@ Choices where the paper is silent (docs/choices.md says why):
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -175,6 +176,7 @@ def td_target(nets: Networks, agent: AgentState, batch: Transition) -> jax.Array
     return jax.lax.stop_gradient(y)
 
 
+@functools.partial(jax.jit, static_argnames=("nets",))
 def critic_loss(critic: Params, nets: Networks, batch: Transition, y: jax.Array,
                 weights: jax.Array, mask: jax.Array | None = None
                 ) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
@@ -204,6 +206,7 @@ def distill_loss(action: jax.Array, target: jax.Array,
     return jnp.mean(jnp.sum(jnp.square(diff), axis=-1))
 
 
+@functools.partial(jax.jit, static_argnames=("nets", "cfg", "periodic_dims"))
 def actor_loss(actor: Params, critic: Params, nets: Networks, cfg: DDPGConfig, obs: jax.Array,
                target: jax.Array | None = None, periodic_dims: tuple[int, ...] = ()
                ) -> jax.Array:
