@@ -68,12 +68,12 @@ def require() -> Any:
 def graph_mode(name: str) -> Any:
     """EnvConfig.warp_graph -> `mjx.put_model`'s graph_mode (None: MJX's own choice);
     ConfigError where JAX's backend cannot run it (Warp's own graphs need CUDA)."""
+    if jax.default_backend() != "cpu":
+        warnings.warn("env.impl 'warp' on a GPU: this project's GPU measurement (docs/warp.md) "
+                      "found its outcomes right at 16 worlds a call or fewer and wrong from 64 "
+                      "on (no constraint rows: no block lifts), in graph modes 'warp' and "
+                      "'none'; check its outcomes at your batch size", stacklevel=2)
     if name == "auto":
-        if jax.default_backend() != "cpu":
-            warnings.warn("env.impl 'warp' on a GPU at env.warp_graph 'auto' (MJX's 'warp' "
-                          "graphs) lifted no block in this project's one GPU measurement "
-                          "(docs/warp.md): check its outcomes, or try --env.warp_graph jax",
-                          stacklevel=2)
         return None
     if name.startswith("warp") and jax.default_backend() == "cpu":
         raise ConfigError(f"env.warp_graph: {name!r} needs a GPU (Warp captures CUDA graphs); "
