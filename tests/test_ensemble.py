@@ -151,3 +151,15 @@ def test_an_ensemble_run_trains_loads_and_gets_its_table_row(tmp_path):
     r = evaluate.evaluate(env, nets, p, EvalConfig(episodes=1, lcb_kappa=1.0),
                           ("DDPG-WCE", "DDPG-WCE-LCB"), progress=False)
     assert r["DDPG-WCE-LCB"].shape == (1, 18) and set(np.unique(r["DDPG-WCE-LCB"])) <= {0, 1}
+
+
+def test_progress_search_of_an_ensemble_is_chunked_on_a_cpu():
+    """The progress evaluation's search of an ensemble goes in chunks that bound states x
+    members on a CPU (an unchunked one ran out of 24 GB); one critic's is unchanged."""
+    from wce_mjx import evaluator
+    from wce_mjx.config import EvalConfig
+
+    assert jax.default_backend() == "cpu"
+    assert evaluator.progress_search_chunk(_nets(1)) == EvalConfig().search_chunk
+    five = evaluator.progress_search_chunk(_nets(5))
+    assert five * 5 <= evaluator.CPU_SEARCH_MEMBERS < (five + 1) * 5

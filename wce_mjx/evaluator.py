@@ -293,6 +293,21 @@ PROGRESS_PLACEMENT_SEED = 31_337  # held-out placements for progress evaluation
 PROGRESS_AUC_SEED = 31_338  # uniform random grasps at other held-out placements
 
 
+CPU_SEARCH_MEMBERS = 2560  # states x critic members per progress search call on a CPU
+
+
+def progress_search_chunk(nets: Networks) -> int:
+    """States per search call of the progress evaluation: EvalConfig's default, but on a CPU
+    an ensemble's at most CPU_SEARCH_MEMBERS // members (on 24 GB, ens5 searched 520 states
+    in one call, and ran out of memory at 1,160, the 58 objects of assets/polycubes.json at
+    20 episodes). The search noise is drawn per call, so this changes a state's noise only
+    where a search is now split: an ensemble's, of more states than that, on a CPU."""
+    chunk = EvalConfig().search_chunk
+    if jax.default_backend() == "cpu" and nets.ensemble > 1:
+        chunk = max(1, min(chunk, CPU_SEARCH_MEMBERS // nets.ensemble))
+    return chunk
+
+
 def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
                        ) -> Callable[[Any], dict[str, np.ndarray]]:
     """state -> per-seed [S] rates on held-out placements (a placement seed that neither
@@ -301,7 +316,8 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
     novel objects are left out: nothing is tuned on them), and with
     eval_auc_grasps > 0 'critic_auc', the critic's ROC AUC on that many uniform random grasps
     of the training blocks (does it rank grasps it was not steered towards?)."""
-    ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED)
+    ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED,
+                      search_chunk=progress_search_chunk(nets))
     ev = Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call
     cache: dict[str, Any] = {}
 
