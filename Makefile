@@ -11,10 +11,12 @@ export PYTHONUNBUFFERED := 1
 
 .PHONY: setup test test-slow lint bench demo train eval ablate figures reproduce clean learning-check
 
+# --no-compile: pip byte-compiles every installed package (jax, scipy, matplotlib, ...), about
+# 40 of a fresh install's 58 s on 2 busy cores; Python compiles what it imports on first use
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[test]'
+	$(VENV)/bin/pip install -q --no-compile -e '.[test]'
 	touch $(STAMP)
 
 setup: $(STAMP)
