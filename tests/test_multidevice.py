@@ -112,7 +112,9 @@ def test_sharded_evaluation_equals_one_device():
                          (16, 16, 4), 3)
     actor, critic = jax.vmap(nets.init)(jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)]))
     params = {"actor": actor, "critic": critic, "sl": actor}
-    cfg = EvalConfig(episodes=1, search_chunk=8, grasp_chunk=20)  # padding + several chunks
+    # padding + several chunks; chunks of 16 (a multiple of 4) give one and four devices the
+    # same shapes, so the four-device call reuses the one-device trace of the MJX grasp
+    cfg = EvalConfig(episodes=1, search_chunk=8, grasp_chunk=16)
     one = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=1)
     four = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=4)
     np.testing.assert_array_equal(one["DDPG-WCE"], four["DDPG-WCE"])
