@@ -71,8 +71,9 @@ def graph_mode(name: str) -> Any:
     if jax.default_backend() != "cpu":
         warnings.warn("env.impl 'warp' on a GPU: this project's GPU measurement (docs/warp.md) "
                       "found its outcomes right at 16 worlds a call or fewer and wrong from 64 "
-                      "on (no constraint rows: no block lifts), in graph modes 'warp' and "
-                      "'none'; check its outcomes at your batch size", stacklevel=2)
+                      "on (no constraint rows: no block lifts) in graph mode 'warp', and 'none' "
+                      "the same where measured; check its outcomes at your batch size",
+                      stacklevel=2)
     if name == "auto":
         return None
     if name.startswith("warp") and jax.default_backend() == "cpu":
