@@ -177,12 +177,12 @@ def _main(args: Any) -> int:
     episodes = evaluator.make_episodes(env, ecfg, env.objects.train_ids)
     com = episodes.states.pose[:, :2]
     key = jax.random.PRNGKey(args.seed)
-    report_fn = jax.jit(lambda actor, critic: networks_report(
-        nets, actor, critic, episodes.obs, com, env.config.workspace_half, key, args.samples))
     seeds = []
     for s in range(jax.tree_util.tree_leaves(params["actor"])[0].shape[0]):
-        seeds.append(jax.device_get(report_fn(evaluator.seed_params(params["actor"], s),
-                                              evaluator.seed_params(params["critic"], s))))
+        seeds.append(jax.device_get(networks_report(
+            nets, evaluator.seed_params(params["actor"], s),
+            evaluator.seed_params(params["critic"], s), episodes.obs, com,
+            env.config.workspace_half, key, args.samples)))
     seeds = [{k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in r.items()}
              for r in seeds]
     report: dict[str, Any] = {
