@@ -182,6 +182,23 @@ def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(on
     seeds = {json.loads(x)["seed"] for x in (out / "metrics.jsonl").read_text().splitlines()}
     assert seeds == {0, 1}
 
+    # then --sl_seeds 2: SL is trained for kept seed 1 alone; the stages before SL stand
+    sl2 = [*two[:two.index("--sl_seeds")], "--sl_seeds", "2", *two[two.index("--sl_seeds") + 2:]]
+    ddpg_stamp = (out / "seeds" / "seed1" / "export" / "ddpg").stat().st_mtime_ns
+    assert reproduce.main(sl2) == 0
+    more = report.load_outcomes(out / "table1_outcomes.npz")
+    assert more["SL"].shape == (2, 18)
+    np.testing.assert_array_equal(more["SL"][0], both["SL"][0])
+    assert (out / "seeds" / "seed1" / "export" / "sl").exists()
+    assert (out / "seeds" / "seed1" / "export" / "ddpg").stat().st_mtime_ns == ddpg_stamp
+    st = _stages(out)
+    assert st["sl"]["seed0"] == "kept before" and st["sl"]["seed1"]["iteration"] == 32
+    assert st["table1_sl"]["sl_seeds"] == [0, 1] and len(st["table1"]["calls"]) == 2
+    # fewer SL seeds than are kept would drop a trained seed's SL from Table I: refused
+    with pytest.raises(SystemExit) as e:
+        reproduce.main(two)
+    assert e.value.code == 2
+
 
 @pytest.mark.parametrize("argv,needle", [
     (["--time-limit", "0"], "--time-limit"),
@@ -266,3 +283,17 @@ def test_compile_counter_counts_the_programs_compiled_inside_it():
     with runs.CompileCounter() as again:
         f(x3)
     assert again.summary()["count"] == 0 and again.summary()["top"] == []
+
+
+def test_the_committed_paper_results_continue_with_more_sl_seeds():
+    """experiments/results/paper/ (saved before config fields added since) is continued by
+    the paper command with more SL seeds: no settings differ, the DDPG stages stand and only
+    the SL stages run again."""
+    plan = reproduce.make_plan(reproduce.command().parse(["--seeds", "5", "--sl_seeds", "3"]))
+    assert plan.out == runs.RESULTS / "paper" and plan.sl_seeds == [0, 1, 2]
+    rep = reproduce.Reproduction.__new__(reproduce.Reproduction)
+    rep.plan = plan
+    rep.prov = types.SimpleNamespace(data=json.loads((plan.out / "provenance.json").read_text()))
+    assert {s.name: rep.done(s) for s in reproduce.STAGES} == {
+        "ddpg": True, "table1": True, "ablation": True, "figures": True, "sl": False,
+        "table1_sl": False}

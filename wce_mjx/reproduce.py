@@ -23,7 +23,9 @@ Seeds: `--seed S --seeds N` trains seeds S .. S + N - 1, one run each (seed s of
 run and a 1-seed run with seed s get the same keys: `train.seed_keys`). A seed kept in the
 results folder is never trained again, so a command stopped on one machine continues on
 another from the results folder alone, and a later command with a larger `--seeds` adds
-seeds; the evaluation stages then run again over all of them (`params.load_runs`).
+seeds; the evaluation stages then run again over all of them (`params.load_runs`). A larger
+`--sl_seeds` likewise trains SL for kept seeds that lack it and runs only the SL stages again;
+a smaller one than the kept SL seeds is refused (Table I would drop trained SL seeds).
 
 Resuming: the same command run again continues where it stopped. A seed's training resumes
 from its newest checkpoint (`<run>/seed<s>/`); the evaluations keep every finished chunk (of
@@ -126,8 +128,9 @@ class Plan:
 
     def settings(self) -> dict[str, Any]:
         """What a results folder must have been made with to be continued (any seed count:
-        a larger --seeds adds seeds)."""
-        return {"train": {k: v for k, v in cli.to_dict(self.train).items() if k != "seeds"},
+        a larger --seeds adds seeds, a larger --sl_seeds SL seeds)."""
+        return {"train": {k: v for k, v in cli.to_dict(self.train).items()
+                          if k not in ("seeds", "sl_seeds")},
                 "eval": cli.to_dict(self.eval), "eval_objects": self.eval_objects}
 
     def left_s(self) -> float | None:
@@ -136,6 +139,25 @@ class Plan:
     def check_time(self, where: str) -> None:
         if self.deadline is not None and time.time() > self.deadline:
             raise Stopped(where)
+
+
+def _saved_settings(saved: dict[str, Any]) -> dict[str, Any]:
+    """`Plan.settings` as a results folder saved them, the config fields added since at the
+    values they take for an old run (`runs.config_from_dict`; EvalConfig's at defaults)."""
+    train_d = cli.to_dict(runs.config_from_dict(saved.get("train", {})))
+    return _json({"train": {k: v for k, v in train_d.items() if k not in ("seeds", "sl_seeds")},
+                  "eval": cli.to_dict(cli.from_dict(EvalConfig, saved.get("eval", {}))),
+                  "eval_objects": saved.get("eval_objects")})
+
+
+def _json(d: dict[str, Any]) -> dict[str, Any]:
+    """d as JSON reads it back (tuples as lists), to compare with a saved dict."""
+    return json.loads(json.dumps(d))
+
+
+def _sl_count(plan: Plan, s: int) -> int:
+    """The --sl_seeds that includes seed s."""
+    return plan.seeds.index(s) + 1
 
 
 def _diff(saved: Any, given: Any, path: str = "") -> list[str]:
@@ -184,15 +206,21 @@ def make_plan(args: argparse.Namespace) -> Plan:
     for s in plan.seeds:
         for folder in (plan.seed_dir(s), plan.kept_dir(s)):
             if (folder / "config.json").exists():
-                saved = json.loads((folder / "config.json").read_text())
-                diff = _diff(saved, json.loads(json.dumps(cli.to_dict(plan.seed_config(s)))))
+                saved = _json(cli.to_dict(runs.load_config(folder)))  # fields added since
+                if saved.get("train_sl") and s not in plan.sl_seeds:
+                    raise ConfigError(f"sl_seeds: {folder} has trained SL, but --sl_seeds "
+                                      f"{args.sl_seeds} leaves seed {s} out; pass --sl_seeds "
+                                      f"{_sl_count(plan, s)} or more (or --run_name NEW)")
+                given = cli.to_dict(plan.seed_config(s))
+                given["train_sl"] = saved.get("train_sl")  # a larger --sl_seeds adds SL
+                diff = _diff(saved, json.loads(json.dumps(given)))
                 if diff:
                     raise ConfigError(f"{folder} was made with other settings: "
                                       f"{'; '.join(diff[:5])}. Run the command it was made "
                                       f"with, or pass --run_name NEW (and --out NEW)")
     manifest = out / "reproduce.json"
     if manifest.exists():
-        saved = json.loads(manifest.read_text()).get("settings", {})
+        saved = _saved_settings(json.loads(manifest.read_text()).get("settings", {}))
         diff = _diff(saved, json.loads(json.dumps(plan.settings())))
         if diff:
             raise ConfigError(f"{out} holds results made with other settings: "
@@ -246,6 +274,16 @@ def restore_kept(kept: Path, run_dir: Path) -> None:
     runs.copy_run(kept, run_dir)
 
 
+def _mark_trains(run_dir: Path, phase: str) -> None:
+    """A seed's run that gains SL later (a larger --sl_seeds) says so in its config.json, so
+    that loading it (`params.seed_ids`) finds its SL parameters."""
+    path = run_dir / "config.json"
+    if phase == "sl" and path.exists():
+        saved = json.loads(path.read_text())
+        if not saved.get("train_sl"):
+            path.write_text(json.dumps({**saved, "train_sl": True}, indent=2))
+
+
 # ----------------------------------------------------------------------------- stages
 
 
@@ -291,6 +329,7 @@ class Reproduction:
         entry = self.prov.data["stages"].get(stage.name, {})
         return (entry.get("status") == "skipped"
                 or (entry.get("status") == "done" and entry.get("seeds") == self.plan.seeds
+                    and (not stage.sl or _sl_seeds_of(entry) == self.plan.sl_seeds)
                     and all((self.plan.out / f).exists() for f in stage.outputs)))
 
     def run(self) -> int:
@@ -336,6 +375,7 @@ class Reproduction:
             self.plan.check_time(f"before {phase} of seed {s}")
             self.log(f"{phase}: seed {s} ({i + 1}/{len(seeds)})")
             restore_kept(kept, run_dir)
+            _mark_trains(run_dir, phase)
             summary = train.train(self.plan.seed_config(s), run_dir,
                                   time_limit_s=self.plan.left_s(), only=(phase,))
             if summary.get("stopped"):
@@ -369,7 +409,7 @@ class Reproduction:
         return self._train("ddpg", self.plan.seeds)
 
     def stage_sl(self) -> dict[str, Any]:
-        return self._train("sl", self.plan.sl_seeds)
+        return {**self._train("sl", self.plan.sl_seeds), "sl_seeds": self.plan.sl_seeds}
 
     # ------------------------------------------------------------------ evaluation
     def _table1(self, names: tuple[str, ...]) -> dict[str, Any]:
@@ -411,6 +451,14 @@ class Reproduction:
         return {}
 
 
+def _sl_seeds_of(entry: dict[str, Any]) -> list[int]:
+    """The SL seeds a stage's provenance entry covered (an sl entry from before it recorded
+    them names each seed it trained or found kept)."""
+    if "sl_seeds" in entry:
+        return list(entry["sl_seeds"])
+    return [int(k[4:]) for k in entry if k.startswith("seed") and k[4:].isdigit()]
+
+
 STAGES = (
     Stage("ddpg", Reproduction.stage_ddpg, ("metrics.jsonl",)),
     Stage("table1", Reproduction.stage_table1, ("table1.json", "table1_outcomes.npz")),
@@ -431,7 +479,7 @@ def command() -> cli.Command:
         description="The paper's whole experiment as ordered, resumable stages ("
                     + ", ".join(STAGE_NAMES) + ") into one results folder, one run per seed. "
                     "Run the same command again to continue a run stopped by --time-limit or "
-                    "Ctrl-C; a larger --seeds adds seeds.",
+                    "Ctrl-C; a larger --seeds adds seeds, a larger --sl_seeds SL seeds.",
         epilog="Defaults per preset (on top of the preset's training config): "
                + "; ".join(f"{k}: {', '.join(f'--{a} {b}' for a, b in v['train'].items())}, "
                            f"--episodes {v['episodes']}" for k, v in EXPERIMENT.items()))

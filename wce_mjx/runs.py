@@ -18,6 +18,7 @@ A run folder `experiments/runs/<name>/` holds:
 
 from __future__ import annotations
 
+import copy
 import datetime
 import json
 import os
@@ -66,7 +67,14 @@ def load_config(run_dir: Path) -> TrainConfig:
     path = run_dir / "config.json"
     if not path.exists():
         raise ConfigError(f"--resume: {run_dir} is not a run folder (no config.json)")
-    data = json.loads(path.read_text())
+    return config_from_dict(json.loads(path.read_text()))
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """The validated TrainConfig of a saved config dict, written by this or an earlier
+    version: renamed fields converted, fields it lacks at the value they had before they
+    existed (`PRE_FIELD_BEHAVIOUR`) or else at their default (ConfigError if invalid)."""
+    data = copy.deepcopy(data)
     cam = cli.from_dict(CameraConfig, data.get("env", {}).get("camera", {}))
     for section, fields in RENAMED.items():
         saved = data.get(section, {})
