@@ -119,6 +119,8 @@ def export(run_dir: Path) -> Path:
     for phase in phases(cfg):
         ckpt, exported = run_dir / "checkpoints" / phase, run_dir / runs.EXPORT / phase
         step = checkpoints.latest_step(ckpt)
+        if step is None and checkpoints.latest_step(exported) is not None:
+            continue  # a run rebuilt from its export (a kept seed): nothing newer to export
         if phase != "ddpg" and step is None:
             print(f"warning: {phase} has not started (no checkpoint); not exported",
                   file=sys.stderr)
