@@ -142,9 +142,11 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
                     "--run_name", name], check=True, cwd=ROOT)
     train_s = time.time() - t0
     approaches = ("SL", *APPROACHES) if trains_sl(ARMS[arm]) else APPROACHES
+    cfg = json.loads((run_dir / "config.json").read_text())
+    physics = cfg.get("eval_physics") or cfg["env"]["impl"]  # Table I's, as the progress's
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
                     "--approaches", ",".join(approaches), *EVAL_FLAGS.get(arm, []),
-                    "--out", str(res)], check=True, cwd=ROOT)
+                    "--physics", physics, "--out", str(res)], check=True, cwd=ROOT)
     for f in ("metrics.jsonl", "config.json"):  # for wce_mjx.lab.compare
         shutil.copy(run_dir / f, res / f)
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
@@ -155,13 +157,23 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
            "eval_flags": EVAL_FLAGS.get(arm, []),
            "critic_auc": evals[-1].get("critic_auc"), "progress_evals": evals,
            "collected_success_2nd_half": sum(r["explore_reward"] for r in last) / len(last),
-           "train_wall_s": train_s}
+           "train_wall_s": train_s, "check_wall_s": time.time() - t0,
+           "eval_physics": physics}
     for a in approaches:
         for split in ("train", "test"):
             row[f"{a}_{split}"] = table["splits"][split][a]["rate"]
     res.mkdir(parents=True, exist_ok=True)
     row_path.write_text(json.dumps(row, indent=1))
     return row
+
+
+PHYSICS = {"jax": "MJX", "native": "C MuJoCo", "warp": "MuJoCo Warp"}  # EnvConfig.impl
+
+
+def _train_impl(row: dict[str, Any]) -> str:
+    """The physics an arm trained in (its flags' --env.impl, else MJX)."""
+    f = row["flags"]
+    return next((f[i + 1] for i in range(len(f) - 1) if f[i] == "--env.impl"), "jax")
 
 
 def markdown(rows: list[dict[str, Any]], card: str) -> str:
@@ -172,13 +184,18 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
              "episodes; a 95% interval is about +-8 points at 50%). Critic AUC: held-out ROC "
              "AUC on 1,000 uniform random grasps of the training blocks (0.5 = chance). CE is "
              "the critic alone (search from the middle of the box).", "",
+             "Evaluated in: the physics of the progress evaluations and of Table I (the arm "
+             "trains in its own, MJX unless its flags say otherwise; rows before the column "
+             "existed evaluated in their training physics). Check wall-clock: training and "
+             "Table I's evaluation together.", "",
              "Actor, held out: the last progress evaluation's actor alone on 20 other held-out "
              "placements per block (train / test blocks; the placements to select arms on are "
              "the training blocks'). SL: only arms that train it.", "",
              "| arm | seed | iterations | critic AUC | actor, held out train / test | "
              "DDPG train / test | CE train / test | DDPG-WCE train / test | SL train / test | "
-             "collected success, 2nd half | train wall-clock |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "collected success, 2nd half | evaluated in | train wall-clock | "
+             "check wall-clock |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         auc = "-" if r["critic_auc"] is None else f"{r['critic_auc']:.3f}"
         last = r["progress_evals"][-1] if r.get("progress_evals") else {}
@@ -188,7 +205,10 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
         lines.append(
             f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | {held} | "
             + " | ".join(f"{pct(r[f'{a}_train'])} / {pct(r[f'{a}_test'])}" for a in APPROACHES)
-            + f" | {sl} | {pct(r['collected_success_2nd_half'])} | {r['train_wall_s']:.0f} s |")
+            + f" | {sl} | {pct(r['collected_success_2nd_half'])} | "
+            + f"{PHYSICS.get(r.get('eval_physics') or _train_impl(r), '?')} | "
+            + f"{r['train_wall_s']:.0f} s | "
+            + (f"{r['check_wall_s']:.0f} s |" if "check_wall_s" in r else "- |"))
     flags = {r["arm"]: " ".join(r["flags"]) + (f" (evaluate: {' '.join(r['eval_flags'])})"
                                                 if r.get("eval_flags") else "") for r in rows}
     lines += ["", "Each arm's own flags (on top of the shared small run):", ""]

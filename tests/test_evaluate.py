@@ -297,3 +297,29 @@ def test_table1_of_a_set_without_the_catalogs_splits():
     assert ("| DDPG | 100.00 +- 0.00% [100.0, 100.0] | "
             "WCE-only 0, DDPG-only 24, p = 1.19e-07 |") in md
     assert "Train (paper)" not in md
+
+
+def test_progress_evaluations_simulate_in_eval_physics(monkeypatch):
+    """TrainConfig.eval_physics: the progress evaluator of an MJX world simulates its grasps
+    (and draws its placements) in the physics named; '' keeps the world's own."""
+    from tests.conftest import tiny_cfg
+    from wce_mjx.env import GraspEnv
+    from wce_mjx.params import networks
+
+    seen = []
+    init = evaluator.Evaluator.__init__
+
+    def record(self, env, *args, **kwargs):
+        seen.append(env.config.impl)
+        init(self, env, *args, **kwargs)
+
+    monkeypatch.setattr(evaluator.Evaluator, "__init__", record)
+    base = tiny_cfg()
+    mjx = dataclasses.replace(base, env=dataclasses.replace(base.env, impl="jax"))
+    for cfg, want in ((dataclasses.replace(mjx, eval_physics="native"), "native"),
+                      (mjx, "jax"), (dataclasses.replace(mjx, eval_physics="jax"), "jax")):
+        cfg.validate()
+        evaluator.progress_evaluator(cfg, GraspEnv(cfg.env), networks(cfg))
+        assert seen.pop() == want
+    with pytest.raises(ConfigError, match="eval_physics"):
+        dataclasses.replace(mjx, eval_physics="bullet").validate()

@@ -416,6 +416,11 @@ class TrainConfig:
     # with eval_every: also the critic's ROC AUC on this many uniform random grasps of the
     # training blocks at other held-out placements (0 = off)
     eval_auc_grasps: int = 0
+    # the physics the progress evaluations simulate their grasps in (EnvConfig.impl; "" = the
+    # world's own, env.impl). The `cpu` preset's is "native": a trained policy scores the same
+    # in C MuJoCo as in MJX within noise (docs/results.md) at a 20th of MJX's CPU time, and
+    # the evaluations do not feed back into training
+    eval_physics: str = ""
     env: EnvConfig = EnvConfig()
     net: NetworkConfig = NetworkConfig()
     ddpg: DDPGConfig = DDPGConfig()
@@ -455,6 +460,8 @@ class TrainConfig:
                f"must be >= 1, got {self.eval_episodes}")
         _check(self.eval_auc_grasps >= 0, f"{p}eval_auc_grasps",
                f"must be >= 0, got {self.eval_auc_grasps}")
+        _check(self.eval_physics in ("", *IMPLS), f"{p}eval_physics",
+               f"must be '' (the world's own) or one of {IMPLS}, got {self.eval_physics!r}")
         for name in ("actor_shift_m", "critic_shift_m"):
             v = getattr(self.ddpg, name)
             px = self.env.camera.pixel_m

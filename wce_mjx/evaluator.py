@@ -315,7 +315,10 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
     training blocks, 'test_actor_success' and 'test_wce_success' on the test blocks (a set's
     novel objects are left out: nothing is tuned on them), and with
     eval_auc_grasps > 0 'critic_auc', the critic's ROC AUC on that many uniform random grasps
-    of the training blocks (does it rank grasps it was not steered towards?)."""
+    of the training blocks (does it rank grasps it was not steered towards?). The grasps
+    are simulated in cfg.eval_physics ('' = env's own physics)."""
+    if cfg.eval_physics and cfg.eval_physics != env.config.impl:
+        env = GraspEnv(dataclasses.replace(env.config, impl=cfg.eval_physics))
     ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED,
                       search_chunk=progress_search_chunk(nets))
     ev = Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call

@@ -66,11 +66,12 @@ def _cpu() -> TrainConfig:
     at 128 px and 40 degrees), glimpse crops of 16 px (the image's own resolution over
     24 cm), batch 32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
     over 1,280 iterations, 3,200 iterations; progress evaluations every 1,600 iterations with
-    the critic's ROC AUC on 1,000 uniform random grasps; no SL. The learning check
-    (experiments/learning_check.py; tests/test_learning.py) starts from it."""
+    the critic's ROC AUC on 1,000 uniform random grasps, simulated in C MuJoCo (training
+    stays in MJX); no SL. The learning check (experiments/learning_check.py;
+    tests/test_learning.py) starts from it."""
     return TrainConfig(
         preset="cpu", seeds=1, chunk=320, checkpoint_every=1600, train_sl=False,
-        eval_every=1600, eval_episodes=20, eval_auc_grasps=1000,
+        eval_every=1600, eval_episodes=20, eval_auc_grasps=1000, eval_physics="native",
         env=EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24.0)),
         net=NetworkConfig(crop_px=16),
         ddpg=DDPGConfig(iterations=3200, batch_size=32, buffer_size=1024, prefill=512,
