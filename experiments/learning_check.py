@@ -118,6 +118,23 @@ APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
 
 
+COMPILE_CACHE = ROOT / "experiments" / "runs" / "jax_cache"
+
+
+def compile_cache_env() -> dict[str, str]:
+    """The environment of the check's commands: one persistent compilation cache for every
+    arm and seed (JAX_COMPILATION_CACHE_DIR, unless set), so that another seed of an arm, or
+    an arm that shares programs with one run before, loads them instead of compiling. Programs
+    with a host callback (C MuJoCo's physics) are never cached by JAX."""
+    env = dict(os.environ)
+    if not env.get("JAX_COMPILATION_CACHE_DIR"):
+        COMPILE_CACHE.mkdir(parents=True, exist_ok=True)
+        env.update(JAX_COMPILATION_CACHE_DIR=str(COMPILE_CACHE),
+                   JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    return env
+
+
 def trains_sl(flags: list[str]) -> bool:
     """Whether an arm's flags turn the SL phase on (SMALL turns it off)."""
     on = [flags[i + 1] for i in range(len(flags) - 1) if flags[i] == "--train_sl"]
@@ -139,14 +156,15 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
     t0 = time.time()
     subprocess.run([py, "-m", "wce_mjx.train", *SMALL, *ARMS[arm], "--seed", str(seed),
                     "--ddpg.iterations", str(iterations), "--eval_every", str(iterations // 2),
-                    "--run_name", name], check=True, cwd=ROOT)
+                    "--run_name", name], check=True, cwd=ROOT, env=compile_cache_env())
     train_s = time.time() - t0
     approaches = ("SL", *APPROACHES) if trains_sl(ARMS[arm]) else APPROACHES
     cfg = json.loads((run_dir / "config.json").read_text())
     physics = cfg.get("eval_physics") or cfg["env"]["impl"]  # Table I's, as the progress's
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
                     "--approaches", ",".join(approaches), *EVAL_FLAGS.get(arm, []),
-                    "--physics", physics, "--out", str(res)], check=True, cwd=ROOT)
+                    "--physics", physics, "--out", str(res)], check=True, cwd=ROOT,
+                   env=compile_cache_env())
     for f in ("metrics.jsonl", "config.json"):  # for wce_mjx.lab.compare
         shutil.copy(run_dir / f, res / f)
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
