@@ -48,8 +48,9 @@ def lcb_name(kappa: float, anchor: float) -> str:
 
 
 def evaluate_set(run_dirs: tuple[Path, ...], objects: str, placement_seed: int,
-                 combos: list[tuple[float, float]], episodes: int) -> dict:
-    env, nets, params, _ = evaluate.load(run_dirs, objects)
+                 combos: list[tuple[float, float]], episodes: int,
+                 physics: str | None = None) -> dict:
+    env, nets, params, _ = evaluate.load(run_dirs, objects, physics)
     cfg = EvalConfig(episodes=episodes, placement_seed=placement_seed)
     ev = evaluator.Evaluator(env, nets, params, cfg)
     eps = evaluator.make_episodes(env, cfg)
@@ -126,6 +127,9 @@ def main() -> int:
     p.add_argument("--anchors", default="0,1")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--sets", default=",".join(SETS))
+    p.add_argument("--physics", default=None, choices=("jax", "native", "warp"),
+                   help="simulate the grasps in this physics (EnvConfig.impl; default: the "
+                        "runs' own)")
     p.add_argument("--out", required=True)
     args = p.parse_args()
     run_dirs = runs.resolve_runs(args.runs)
@@ -135,12 +139,13 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     report = {"meta": {"arm": arm_meta(args, run_dirs), **runs.provenance(),
                        "runs": runs.runs_name(run_dirs), "episodes": args.episodes,
+                       "physics": args.physics or "the runs' own",
                        "command": " ".join(sys.argv)}, "sets": {}}
     t0 = time.time()
     outcomes = {}
     for name in [s for s in args.sets.split(",") if s]:
         objects, seed, splits = SETS[name]
-        res = evaluate_set(run_dirs, objects, seed, combos, args.episodes)
+        res = evaluate_set(run_dirs, objects, seed, combos, args.episodes, args.physics)
         report["sets"][name] = per_object(res, splits)
         outcomes.update({f"{name}/{a}": r for a, r in res["rewards"].items()})
         outcomes[f"{name}/_block_ids"] = res["block_ids"]

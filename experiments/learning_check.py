@@ -92,6 +92,9 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # issue 37: five critics of independent initialisations (members of one ensemble, each on
     # every minibatch sample); its searches are swept by experiments/lcb_sweep.py
     "ens5": [*G16, "--net.critic_ensemble", "5"],
+    # issue 36: the defaults with all 72 candidate contacts in MJX's solver (the cpu preset's
+    # default before it kept the 16 deepest)
+    "all-contacts": [*G16, "--env.max_contact_points", "-1"],
     # issue 36: the defaults with C MuJoCo as the world's physics (EnvConfig.impl native)
     "native": [*G16, "--env.impl", "native"],
     # issue 37's ensemble A/B in the native world, beside "native" (4x faster than ens5)
@@ -110,10 +113,14 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     "poly-half": [*G16, "--env.objects", "assets/polycubes-half.json"],
     # both of issue 37's levers together: poly's objects and ens5's five critics
     "poly-ens5": [*G16, "--env.objects", "assets/polycubes.json", "--net.critic_ensemble", "5"],
+    # poly's objects with every collected action DDPG-WCE's (search inside training), the
+    # switch that lifted the paper preset's seed 0 on the GPU (experiments/results/sit-explore-gpu)
+    "poly-explore": [*G16, "--env.objects", "assets/polycubes.json",
+                     "--ddpg.search_in_training", "explore"],
 }
 # arms whose Table I is evaluated with these wce_mjx.evaluate flags (default: the run's own set)
 EVAL_FLAGS: dict[str, list[str]] = {a: ["--blocks", "assets/blocks.json"]
-                                    for a in ("poly", "poly-half", "poly-ens5")}
+                                    for a in ("poly", "poly-half", "poly-ens5", "poly-explore")}
 APPROACHES = ("DDPG", "CE", "DDPG-WCE")
 DDPG_ITERATIONS = {"sl": 640, "sl-12800": 640}  # arms whose DDPG runs these, not --iterations
 

@@ -310,12 +310,14 @@ def test_progress_evaluations_simulate_in_eval_physics(monkeypatch):
     init = evaluator.Evaluator.__init__
 
     def record(self, env, *args, **kwargs):
+        env.config.validate()  # MJX's contact limit is dropped for C MuJoCo
         seen.append(env.config.impl)
         init(self, env, *args, **kwargs)
 
     monkeypatch.setattr(evaluator.Evaluator, "__init__", record)
     base = tiny_cfg()
-    mjx = dataclasses.replace(base, env=dataclasses.replace(base.env, impl="jax"))
+    mjx = dataclasses.replace(base, env=dataclasses.replace(base.env, impl="jax",
+                                                            max_contact_points=16))
     for cfg, want in ((dataclasses.replace(mjx, eval_physics="native"), "native"),
                       (mjx, "jax"), (dataclasses.replace(mjx, eval_physics="jax"), "jax")):
         cfg.validate()

@@ -88,6 +88,12 @@ class EnvConfig:
     objects: str = ""
     camera: CameraConfig = CameraConfig()
 
+    def with_impl(self, impl: str) -> EnvConfig:
+        """The same world simulated by physics `impl` (MJX's max_contact_points dropped for C
+        MuJoCo, which keeps every contact)."""
+        mcp = -1 if impl == "native" else self.max_contact_points
+        return dataclasses.replace(self, impl=impl, max_contact_points=mcp)
+
     def action_scale(self) -> tuple[float, float, float]:
         """Action [-1, 1]^3 -> gripper pose (x m, y m, yaw rad): multiply by these."""
         return (self.workspace_half, self.workspace_half, math.pi / 2)

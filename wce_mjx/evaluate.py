@@ -71,7 +71,7 @@ def load(run: str | Path | tuple[Path, ...], objects: str | None = None,
         blocks.load(objects)  # a bad set file fails here, before any compile
         env_cfg = dataclasses.replace(env_cfg, objects=objects)
     if physics is not None:
-        env_cfg = dataclasses.replace(env_cfg, impl=physics)
+        env_cfg = env_cfg.with_impl(physics)
         env_cfg.validate()
     return GraspEnv(env_cfg), loaded["nets"], loaded, run_dirs
 

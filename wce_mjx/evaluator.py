@@ -318,7 +318,7 @@ def progress_evaluator(cfg: TrainConfig, env: GraspEnv, nets: Networks
     of the training blocks (does it rank grasps it was not steered towards?). The grasps
     are simulated in cfg.eval_physics ('' = env's own physics)."""
     if cfg.eval_physics and cfg.eval_physics != env.config.impl:
-        env = GraspEnv(dataclasses.replace(env.config, impl=cfg.eval_physics))
+        env = GraspEnv(env.config.with_impl(cfg.eval_physics))
     ecfg = EvalConfig(episodes=cfg.eval_episodes, placement_seed=PROGRESS_PLACEMENT_SEED,
                       search_chunk=progress_search_chunk(nets))
     ev = Evaluator(env, nets, {}, ecfg)  # compiled once, new parameters each call

@@ -64,7 +64,9 @@ def _cpu() -> TrainConfig:
     """The paper's run scaled down to 2 CPU cores (about 7 minutes of DDPG): the 30 x 30 cm
     workspace, 32 x 32 RGB-D at a 24 degree field of view (the workspace fills the image as
     at 128 px and 40 degrees), glimpse crops of 16 px (the image's own resolution over
-    24 cm), batch 32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
+    24 cm), MJX's solver given the 16 deepest contacts per world (the same outcome as all 72
+    candidates on 770 of 776 grasps, 1.6-1.9x faster on a CPU: docs/results.md), batch
+    32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
     over 1,280 iterations, 3,200 iterations; progress evaluations every 1,600 iterations with
     the critic's ROC AUC on 1,000 uniform random grasps, simulated in C MuJoCo (training
     stays in MJX); no SL. The learning check (experiments/learning_check.py;
@@ -72,7 +74,7 @@ def _cpu() -> TrainConfig:
     return TrainConfig(
         preset="cpu", seeds=1, chunk=320, checkpoint_every=1600, train_sl=False,
         eval_every=1600, eval_episodes=20, eval_auc_grasps=1000, eval_physics="native",
-        env=EnvConfig(camera=CameraConfig(image_size=32, fovy_deg=24.0)),
+        env=EnvConfig(max_contact_points=16, camera=CameraConfig(image_size=32, fovy_deg=24.0)),
         net=NetworkConfig(crop_px=16),
         ddpg=DDPGConfig(iterations=3200, batch_size=32, buffer_size=1024, prefill=512,
                         num_envs=32, per_beta_iters=1280, eps_iters=1280, sigma_iters=1280),
