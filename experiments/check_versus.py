@@ -1,6 +1,11 @@
 """Two arms of the CPU learning check paired episode by episode on their Table I.
 
     python experiments/check_versus.py --arm ens5 --against default --seeds 0,1
+    python experiments/check_versus.py --arm default \
+        --against experiments/results/learning-check/cross-physics/default-s{seed}-in-mjx
+
+An arm given as a path with "{seed}" is that folder per seed (any `wce_mjx.evaluate` output
+on the same placements, e.g. the same runs evaluated in another physics).
 
 Both arms' Table I (`experiments/results/learning-check/check-<arm>-s<seed>/table1_outcomes.npz`)
 use the same placements (EvalConfig.placement_seed) and block order, so episode k of one is
@@ -26,8 +31,9 @@ CHECK = ROOT / "experiments" / "results" / "learning-check"
 
 def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """{approach: rewards [S, E], '_block_ids': [E]} of one arm over `seeds`."""
-    runs = [report.load_outcomes(CHECK / f"check-{arm}-s{s}" / "table1_outcomes.npz")
-            for s in seeds]
+    folder = ((lambda s: ROOT / arm.format(seed=s)) if "{seed}" in arm
+              else (lambda s: CHECK / f"check-{arm}-s{s}"))
+    runs = [report.load_outcomes(folder(s) / "table1_outcomes.npz") for s in seeds]
     ids = runs[0]["_block_ids"]
     if any(not np.array_equal(r["_block_ids"], ids) for r in runs):
         raise SystemExit(f"{arm}: the seeds' Table I episodes differ in their blocks")

@@ -167,11 +167,12 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
     train_s = time.time() - t0
     approaches = ("SL", *APPROACHES) if trains_sl(ARMS[arm]) else APPROACHES
     cfg = json.loads((run_dir / "config.json").read_text())
-    physics = cfg.get("eval_physics") or cfg["env"]["impl"]  # Table I's, as the progress's
+    physics = cfg.get("eval_physics") or cfg["env"]["impl"]  # the progress evaluations'
+    # Table I in the training physics: C MuJoCo scores an MJX actor ~3 points lower on the
+    # test blocks (experiments/results/learning-check/cross-physics/)
     subprocess.run([py, "-m", "wce_mjx.evaluate", "--run", name, "--episodes", "20",
                     "--approaches", ",".join(approaches), *EVAL_FLAGS.get(arm, []),
-                    "--physics", physics, "--out", str(res)], check=True, cwd=ROOT,
-                   env=compile_cache_env())
+                    "--out", str(res)], check=True, cwd=ROOT, env=compile_cache_env())
     for f in ("metrics.jsonl", "config.json"):  # for wce_mjx.lab.compare
         shutil.copy(run_dir / f, res / f)
     recs = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
@@ -183,7 +184,7 @@ def run_arm(arm: str, seed: int, iterations: int, out: Path, force: bool) -> dic
            "critic_auc": evals[-1].get("critic_auc"), "progress_evals": evals,
            "collected_success_2nd_half": sum(r["explore_reward"] for r in last) / len(last),
            "train_wall_s": train_s, "check_wall_s": time.time() - t0,
-           "eval_physics": physics}
+           "eval_physics": physics, "table_physics": cfg["env"]["impl"]}
     for a in approaches:
         for split in ("train", "test"):
             row[f"{a}_{split}"] = table["splits"][split][a]["rate"]
@@ -209,10 +210,10 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
              "episodes; a 95% interval is about +-8 points at 50%). Critic AUC: held-out ROC "
              "AUC on 1,000 uniform random grasps of the training blocks (0.5 = chance). CE is "
              "the critic alone (search from the middle of the box).", "",
-             "Evaluated in: the physics of the progress evaluations and of Table I (the arm "
-             "trains in its own, MJX unless its flags say otherwise; rows before the column "
-             "existed evaluated in their training physics). Check wall-clock: training and "
-             "Table I's evaluation together.", "",
+             "Evaluated in: the physics of the progress evaluations (the held-out actor, "
+             "the critic's AUC) / of Table I; an arm trains in MJX unless its flags say "
+             "otherwise, and rows before the column existed evaluated both in their training "
+             "physics. Check wall-clock: training and Table I's evaluation together.", "",
              "Actor, held out: the last progress evaluation's actor alone on 20 other held-out "
              "placements per block (train / test blocks; the placements to select arms on are "
              "the training blocks'). SL: only arms that train it.", "",
@@ -231,7 +232,8 @@ def markdown(rows: list[dict[str, Any]], card: str) -> str:
             f"| {r['arm']} | {r['seed']} | {r['iterations']} | {auc} | {held} | "
             + " | ".join(f"{pct(r[f'{a}_train'])} / {pct(r[f'{a}_test'])}" for a in APPROACHES)
             + f" | {sl} | {pct(r['collected_success_2nd_half'])} | "
-            + f"{PHYSICS.get(r.get('eval_physics') or _train_impl(r), '?')} | "
+            + f"{PHYSICS.get(r.get('eval_physics') or _train_impl(r), '?')} / "
+            + f"{PHYSICS.get(r.get('table_physics', r.get('eval_physics')) or _train_impl(r))} | "
             + f"{r['train_wall_s']:.0f} s | "
             + (f"{r['check_wall_s']:.0f} s |" if "check_wall_s" in r else "- |"))
     flags = {r["arm"]: " ".join(r["flags"]) + (f" (evaluate: {' '.join(r['eval_flags'])})"
