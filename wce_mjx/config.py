@@ -423,9 +423,9 @@ class TrainConfig:
     # training blocks at other held-out placements (0 = off)
     eval_auc_grasps: int = 0
     # the physics the progress evaluations simulate their grasps in (EnvConfig.impl; "" = the
-    # world's own, env.impl). The `cpu` preset's is "native": a trained policy scores the same
-    # in C MuJoCo as in MJX within noise (docs/results.md) at a 20th of MJX's CPU time, and
-    # the evaluations do not feed back into training
+    # world's own, env.impl). The `cpu` preset's is "native", at a 20th of MJX's CPU time: the
+    # evaluations do not feed back into training, the critic's AUC and DDPG-WCE come out the
+    # same, an MJX actor ~3 points lower on unseen blocks (docs/results.md)
     eval_physics: str = ""
     env: EnvConfig = EnvConfig()
     net: NetworkConfig = NetworkConfig()
