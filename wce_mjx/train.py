@@ -65,7 +65,8 @@ def _cpu() -> TrainConfig:
     workspace, 32 x 32 RGB-D at a 24 degree field of view (the workspace fills the image as
     at 128 px and 40 degrees), glimpse crops of 16 px (the image's own resolution over
     24 cm), MJX's solver given the 16 deepest contacts per world (the same outcome as all 72
-    candidates on 770 of 776 grasps, 1.6-1.9x faster on a CPU: docs/results.md), batch
+    candidates on 99.5% of 1,854 grasps, 1.4-2.3x faster on a CPU:
+    experiments/results/contact-limit-cpu/), batch
     32, replay 1,024 prefilled with 512, 32 worlds, eps / sigma / beta schedules
     over 1,280 iterations, 3,200 iterations; progress evaluations every 1,600 iterations with
     the critic's ROC AUC on 1,000 uniform random grasps, simulated in C MuJoCo (training
