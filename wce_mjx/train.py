@@ -61,7 +61,7 @@ def _smoke() -> TrainConfig:
 
 
 def _cpu() -> TrainConfig:
-    """The paper's run scaled down to 2 CPU cores (about 7 minutes of DDPG): the 30 x 30 cm
+    """The paper's run scaled down to 2 CPU cores (about 6 minutes of DDPG): the 30 x 30 cm
     workspace, 32 x 32 RGB-D at a 24 degree field of view (the workspace fills the image as
     at 128 px and 40 degrees), glimpse crops of 16 px (the image's own resolution over
     24 cm), MJX's solver given the 16 deepest contacts per world (the same outcome as all 72
