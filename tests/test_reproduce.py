@@ -285,15 +285,15 @@ def test_compile_counter_counts_the_programs_compiled_inside_it():
     assert again.summary()["count"] == 0 and again.summary()["top"] == []
 
 
-def test_the_committed_paper_results_continue_with_more_sl_seeds():
-    """experiments/results/paper/ (saved before config fields added since) is continued by
-    the paper command with more SL seeds: no settings differ, the DDPG stages stand and only
-    the SL stages run again."""
-    plan = reproduce.make_plan(reproduce.command().parse(["--seeds", "5", "--sl_seeds", "3"]))
-    assert plan.out == runs.RESULTS / "paper" and plan.sl_seeds == [0, 1, 2]
+def test_the_committed_paper_results_continue_and_keep_their_sl_seeds():
+    """experiments/results/paper/ (saved before config fields added since, SL later grown to
+    all 5 seeds) is continued by the paper command: no settings differ and every stage is
+    done; fewer SL seeds than it keeps are refused, naming the seed left out."""
+    plan = reproduce.make_plan(reproduce.command().parse(["--seeds", "5", "--sl_seeds", "5"]))
+    assert plan.out == runs.RESULTS / "paper" and plan.sl_seeds == [0, 1, 2, 3, 4]
     rep = reproduce.Reproduction.__new__(reproduce.Reproduction)
     rep.plan = plan
     rep.prov = types.SimpleNamespace(data=json.loads((plan.out / "provenance.json").read_text()))
-    assert {s.name: rep.done(s) for s in reproduce.STAGES} == {
-        "ddpg": True, "table1": True, "ablation": True, "figures": True, "sl": False,
-        "table1_sl": False}
+    assert all(rep.done(s) for s in reproduce.STAGES)
+    with pytest.raises(reproduce.ConfigError, match="leaves seed 3 out"):
+        reproduce.make_plan(reproduce.command().parse(["--seeds", "5", "--sl_seeds", "3"]))
