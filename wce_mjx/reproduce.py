@@ -150,6 +150,18 @@ def _saved_settings(saved: dict[str, Any]) -> dict[str, Any]:
                   "eval_objects": saved.get("eval_objects")})
 
 
+def _objects_key(path: str | None) -> str | None:
+    """An object set's file as its path from the project's assets/ folder (where it lies
+    there), so that checkouts at other paths name the same set alike."""
+    if path is None:
+        return None
+    parts = Path(path).parts
+    if "assets" in parts:
+        i = len(parts) - 1 - parts[::-1].index("assets")
+        return "/".join(parts[i:])
+    return path
+
+
 def _json(d: dict[str, Any]) -> dict[str, Any]:
     """d as JSON reads it back (tuples as lists), to compare with a saved dict."""
     return json.loads(json.dumps(d))
@@ -221,7 +233,10 @@ def make_plan(args: argparse.Namespace) -> Plan:
     manifest = out / "reproduce.json"
     if manifest.exists():
         saved = _saved_settings(json.loads(manifest.read_text()).get("settings", {}))
-        diff = _diff(saved, json.loads(json.dumps(plan.settings())))
+        given = json.loads(json.dumps(plan.settings()))
+        for d in (saved, given):  # a results folder continues from another checkout's path
+            d["eval_objects"] = _objects_key(d.get("eval_objects"))
+        diff = _diff(saved, given)
         if diff:
             raise ConfigError(f"{out} holds results made with other settings: "
                               f"{'; '.join(diff[:5])}. Use another --out, or remove it")
