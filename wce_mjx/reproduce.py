@@ -129,9 +129,7 @@ class Plan:
     def settings(self) -> dict[str, Any]:
         """What a results folder must have been made with to be continued (any seed count:
         a larger --seeds adds seeds, a larger --sl_seeds SL seeds)."""
-        return {"train": {k: v for k, v in cli.to_dict(self.train).items()
-                          if k not in ("seeds", "sl_seeds")},
-                "eval": cli.to_dict(self.eval), "eval_objects": self.eval_objects}
+        return _settings(cli.to_dict(self.train), cli.to_dict(self.eval), self.eval_objects)
 
     def left_s(self) -> float | None:
         return None if self.deadline is None else self.deadline - time.time()
@@ -141,13 +139,20 @@ class Plan:
             raise Stopped(where)
 
 
+def _settings(train_d: dict[str, Any], eval_d: dict[str, Any],
+              eval_objects: str | None) -> dict[str, Any]:
+    """`Plan.settings` from its parts: the seed counts left out, the object set as its path
+    from assets/ (`_objects_key`), as JSON reads it back."""
+    return _json({"train": {k: v for k, v in train_d.items() if k not in ("seeds", "sl_seeds")},
+                  "eval": eval_d, "eval_objects": _objects_key(eval_objects)})
+
+
 def _saved_settings(saved: dict[str, Any]) -> dict[str, Any]:
     """`Plan.settings` as a results folder saved them, the config fields added since at the
     values they take for an old run (`runs.config_from_dict`; EvalConfig's at defaults)."""
-    train_d = cli.to_dict(runs.config_from_dict(saved.get("train", {})))
-    return _json({"train": {k: v for k, v in train_d.items() if k not in ("seeds", "sl_seeds")},
-                  "eval": cli.to_dict(cli.from_dict(EvalConfig, saved.get("eval", {}))),
-                  "eval_objects": saved.get("eval_objects")})
+    return _settings(cli.to_dict(runs.config_from_dict(saved.get("train", {}))),
+                     cli.to_dict(cli.from_dict(EvalConfig, saved.get("eval", {}))),
+                     saved.get("eval_objects"))
 
 
 def _objects_key(path: str | None) -> str | None:
@@ -225,7 +230,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
                                       f"{_sl_count(plan, s)} or more (or --run_name NEW)")
                 given = cli.to_dict(plan.seed_config(s))
                 given["train_sl"] = saved.get("train_sl")  # a larger --sl_seeds adds SL
-                diff = _diff(saved, json.loads(json.dumps(given)))
+                diff = _diff(saved, _json(given))
                 if diff:
                     raise ConfigError(f"{folder} was made with other settings: "
                                       f"{'; '.join(diff[:5])}. Run the command it was made "
@@ -233,10 +238,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
     manifest = out / "reproduce.json"
     if manifest.exists():
         saved = _saved_settings(json.loads(manifest.read_text()).get("settings", {}))
-        given = json.loads(json.dumps(plan.settings()))
-        for d in (saved, given):  # a results folder continues from another checkout's path
-            d["eval_objects"] = _objects_key(d.get("eval_objects"))
-        diff = _diff(saved, given)
+        diff = _diff(saved, plan.settings())
         if diff:
             raise ConfigError(f"{out} holds results made with other settings: "
                               f"{'; '.join(diff[:5])}. Use another --out, or remove it")
