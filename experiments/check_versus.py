@@ -3,9 +3,14 @@
     python experiments/check_versus.py --arm ens5 --against default --seeds 0,1
     python experiments/check_versus.py --arm default \
         --against experiments/results/learning-check/cross-physics/default-s{seed}-in-mjx
+    python experiments/check_versus.py --blocks assets/novel.json --seeds 0,1,2,3 \
+        --arm 'experiments/results/sit-explore-gpu-s{seed}' --against experiments/results/paper
 
 An arm given as a path with "{seed}" is that folder per seed (any `wce_mjx.evaluate` output
-on the same placements, e.g. the same runs evaluated in another physics).
+on the same placements, e.g. the same runs evaluated in another physics); a path without it
+is one evaluation of several seeds (its table1.json's meta names them: seed_ids), of which
+the given seeds are taken. `--blocks` is the object set the arms were evaluated on (default
+the paper's catalog; `assets/novel.json` adds the novel split).
 
 Both arms' Table I (`experiments/results/learning-check/check-<arm>-s<seed>/table1_outcomes.npz`)
 use the same placements (EvalConfig.placement_seed) and block order, so episode k of one is
@@ -16,6 +21,7 @@ success of both, over all the seeds' episodes, and the exact McNemar test. Print
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -29,11 +35,25 @@ from wce_mjx import blocks, report, stats  # noqa: E402
 CHECK = ROOT / "experiments" / "results" / "learning-check"
 
 
+def _seed_rows(folder: Path, seeds: list[int]) -> list[dict[str, np.ndarray]]:
+    """One evaluation of several seeds -> one {approach: [1, E]} per seed of `seeds`."""
+    ids = json.loads((folder / "table1.json").read_text())["meta"].get("seed_ids")
+    missing = [s for s in seeds if s not in (ids or [])]
+    if missing:
+        raise SystemExit(f"{folder}: evaluated seeds {ids}, not {missing}")
+    out = report.load_outcomes(folder / "table1_outcomes.npz")
+    return [{a: (v if a == "_block_ids" else v[ids.index(s)][None]) for a, v in out.items()}
+            for s in seeds]
+
+
 def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """{approach: rewards [S, E], '_block_ids': [E]} of one arm over `seeds`."""
-    folder = ((lambda s: ROOT / arm.format(seed=s)) if "{seed}" in arm
-              else (lambda s: CHECK / f"check-{arm}-s{s}"))
-    runs = [report.load_outcomes(folder(s) / "table1_outcomes.npz") for s in seeds]
+    if "{seed}" not in arm and (ROOT / arm / "table1.json").exists():
+        runs = _seed_rows(ROOT / arm, seeds)
+    else:
+        folder = ((lambda s: ROOT / arm.format(seed=s)) if "{seed}" in arm
+                  else (lambda s: CHECK / f"check-{arm}-s{s}"))
+        runs = [report.load_outcomes(folder(s) / "table1_outcomes.npz") for s in seeds]
     ids = runs[0]["_block_ids"]
     if any(not np.array_equal(r["_block_ids"], ids) for r in runs):
         raise SystemExit(f"{arm}: the seeds' Table I episodes differ in their blocks")
@@ -41,27 +61,40 @@ def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
                                   for a in runs[0] if a != "_block_ids"}}
 
 
+def _label(arm: str) -> str:
+    """A short column name for an arm: its folder's name without the seed part."""
+    parts = [x for x in Path(arm).parts if "{seed}" not in x]
+    return parts[-1] if parts else arm
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--arm", required=True)
     p.add_argument("--against", default="default")
     p.add_argument("--seeds", default="0,1")
+    p.add_argument("--blocks", default=None,
+                   help="the object set both arms were evaluated on (default: the paper's)")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s]
     a, b = outcomes(args.arm, seeds), outcomes(args.against, seeds)
     if not np.array_equal(a["_block_ids"], b["_block_ids"]):
         raise SystemExit("the two arms' Table I episodes are not the same placements")
-    objs = blocks.paper()
-    print(f"# {args.arm} against {args.against}, Table I of the CPU learning check, seeds "
-          f"{args.seeds} (paired by episode, exact McNemar)\n")
-    print(f"| approach | split | {args.arm} | {args.against} | {args.arm}-only | "
-          f"{args.against}-only | p |\n|---|---|---|---|---|---|---|")
+    objs = blocks.load(args.blocks) if args.blocks else blocks.paper()
+    la, lb = _label(args.arm), _label(args.against)
+    print(f"# {la} ({args.arm}) against {lb} ({args.against}), Table I, seeds {args.seeds} "
+          f"(paired by episode, exact McNemar over all the seeds' episodes)\n")
+    print(f"| approach | split | {la} | {lb} | per seed ({la}/{lb}) | {la}-only | {lb}-only | p |"
+          f"\n|---|---|---|---|---|---|---|---|")
     for name in (k for k in a if k != "_block_ids" and k in b):
-        for split in ("train", "test"):
+        for split in objs.splits:
             m = stats.split_mask(a["_block_ids"], split, objs)
-            x, y = a[name][:, m].ravel(), b[name][:, m].ravel()
-            t = stats.mcnemar_exact(x, y)
-            print(f"| {name} | {split} | {100 * x.mean():.1f}% | {100 * y.mean():.1f}% | "
+            if not m.any():
+                continue
+            x, y = a[name][:, m], b[name][:, m]
+            t = stats.mcnemar_exact(x.ravel(), y.ravel())
+            per = ", ".join(f"{100 * u:.1f}/{100 * v:.1f}"
+                            for u, v in zip(x.mean(1), y.mean(1), strict=True))
+            print(f"| {name} | {split} | {100 * x.mean():.1f}% | {100 * y.mean():.1f}% | {per} | "
                   f"{t['a_only']:.0f} | {t['b_only']:.0f} | {t['p_value']:.2g} |")
     return 0
 

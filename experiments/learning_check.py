@@ -114,7 +114,7 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     # both of issue 37's levers together: poly's objects and ens5's five critics
     "poly-ens5": [*G16, "--env.objects", "assets/polycubes.json", "--net.critic_ensemble", "5"],
     # poly's objects with every collected action DDPG-WCE's (search inside training), the
-    # switch that lifted the paper preset's seed 0 on the GPU (experiments/results/sit-explore-gpu)
+    # switch that lifted the paper preset on the GPU (experiments/results/sit-explore-gpu)
     "poly-explore": [*G16, "--env.objects", "assets/polycubes.json",
                      "--ddpg.search_in_training", "explore"],
 }
