@@ -57,6 +57,40 @@ def test_profile_summary_counts_stream_kernels_once_and_attributes_scopes():
     assert {t["name"] for t in s["threads"]} == {"Stream #7", "XLA Ops"}
 
 
+def test_gpu_kernel_names_and_fusions_without_metadata_find_their_scope():
+    """A GPU kernel is named after its instruction with "." written "_" (and its event may
+    carry no hlo_op); a fusion without metadata takes its fused computation's op_name. What
+    stays unattributed is listed with what was looked up."""
+    text = """
+%fused_computation.2 (param_0.1: f32[4]) -> f32[4] {
+  %param_0.1 = f32[4]{0} parameter(0)
+  ROOT %reduce.7 = f32[4]{0} add(%param_0.1, %param_0.1), metadata={op_name="jit(g)/solve/add"}
+}
+
+ENTRY %main.3 (x.1: f32[4]) -> f32[4] {
+  %x.1 = f32[4]{0} parameter(0), metadata={op_name="x"}
+  %input_reduce_fusion.2 = f32[4]{0} fusion(%x.1), kind=kInput, calls=%fused_computation.2
+  ROOT %loop_add_fusion.1 = f32[4]{0} fusion(%input_reduce_fusion.2), kind=kLoop, calls=%fc.9, \
+metadata={op_name="jit(g)/collision/add"}
+}
+"""
+    ops = profile.op_names(text)
+    assert ops["input_reduce_fusion.2"] == "jit(g)/solve/add"  # from its fused computation
+    assert ops["input_reduce_fusion_2"] == ops["input_reduce_fusion.2"]
+    assert ops["loop_add_fusion_1"] == "jit(g)/collision/add"
+    meta = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/device:GPU:0"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 7, "args": {"name": "Stream #7"}}]
+    ev = [{"ph": "X", "pid": 1, "tid": 7, "name": n, "ts": ts, "dur": 10, "args": a}
+          for n, ts, a in (("input_reduce_fusion_2", 0, {}),
+                           ("loop_add_fusion_1", 20, {"hlo_op": "loop_add_fusion.1"}),
+                           ("memcpy32_post", 40, {}))]
+    s = profile.summarise_trace(meta + ev, 1, ops, scopes=("solve", "collision"))
+    assert s["by_scope"] == pytest.approx({"solve": 0.01, "collision": 0.01,
+                                           "unattributed": 0.01})
+    assert s["unattributed_top"] == [{"name": "memcpy32_post", "ms_per_iter": 0.01,
+                                      "hlo_op": "", "op_name": ""}]
+
+
 def test_op_names_read_the_name_stack_of_a_compiled_module():
     import jax
     import jax.numpy as jnp

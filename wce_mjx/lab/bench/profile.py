@@ -16,6 +16,9 @@ per phase and seed count):
   (collect, update, sl_batch, sl_update), found through the compiled module's op_name
   metadata of the kernel's HLO instruction, else under "unattributed";
 - top: the 25 kernels (or CPU ops) with the most time, ms per iteration and count;
+- unattributed_top: the 10 unattributed kernels with the most time, each with the HLO op
+  its event names (args "hlo_op", else "") and the op_name found for it ("" = none), so a
+  trace whose kernels miss their scope says why;
 - threads: every traced thread of the device process, with event count and total ms, so that
   a trace whose layout differs from the one assumed here can still be read.
 `python -m wce_mjx.lab.bench profile [--quick]` -> profile.json.
@@ -55,10 +58,36 @@ _LOOP = re.compile(r"(while|conditional)(\.\d+)?$")
 _HLO_LINE = re.compile(r'^\s*(?:ROOT\s+)?%?([\w.\-]+) = .*?op_name="([^"]+)"', re.M)
 
 
+_FUSION_LINE = re.compile(
+    r'^\s*(?:ROOT\s+)?%?([\w.\-]+) = [^\n]*?\bfusion\([^\n]*?calls=%?([\w.\-]+)', re.M)
+_COMPUTATION = re.compile(r'^(?:ENTRY\s+)?%?([\w.\-]+)\s*[(].*?\{\s*$', re.M)
+
+
+def kernel_key(name: str) -> str:
+    """An HLO instruction name as a GPU kernel is named after it: XLA's kernel names write its
+    "." and "-" as "_" (instruction input_reduce_fusion.2 runs as kernel
+    input_reduce_fusion_2)."""
+    return name.replace(".", "_").replace("-", "_")
+
+
 def op_names(hlo_text: str) -> dict[str, str]:
     """Instruction name -> its op_name metadata (the JAX name stack, e.g.
-    "jit(chunk)/while/body/update/..."), from a compiled module's text."""
-    return {m.group(1): m.group(2) for m in _HLO_LINE.finditer(hlo_text)}
+    "jit(chunk)/while/body/update/..."), from a compiled module's text. Each name is also
+    keyed as its kernel is named (`kernel_key`), and a fusion without metadata of its own
+    takes the op_name of the first instruction of its fused computation that has one."""
+    ops = {m.group(1): m.group(2) for m in _HLO_LINE.finditer(hlo_text)}
+    starts = [(m.start(), m.group(1)) for m in _COMPUTATION.finditer(hlo_text)]
+    first: dict[str, str] = {}  # computation -> the first op_name inside it
+    for i, (pos, comp) in enumerate(starts):
+        end = starts[i + 1][0] if i + 1 < len(starts) else len(hlo_text)
+        m = re.search(r'op_name="([^"]+)"', hlo_text[pos:end])
+        if m:
+            first[comp] = m.group(1)
+    for m in _FUSION_LINE.finditer(hlo_text):
+        if m.group(1) not in ops and m.group(2) in first:
+            ops[m.group(1)] = first[m.group(2)]
+    ops.update({kernel_key(k): v for k, v in list(ops.items()) if kernel_key(k) not in ops})
+    return ops
 
 
 def scope_of(op_name: str, scopes: tuple[str, ...] = SCOPES) -> str:
@@ -103,12 +132,18 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
     ops = ops or {}
     per_name: dict[str, list[float]] = collections.defaultdict(lambda: [0, 0.0])
     per_scope: dict[str, float] = collections.defaultdict(float)
+    missed: dict[str, list[Any]] = {}  # kernel name -> [ms, hlo_op, op_name found]
     for e in kernels:
         n = per_name[e.get("name", "?")]
         n[0] += 1
         n[1] += e.get("dur", 0.0)
-        op = e.get("args", {}).get("hlo_op", e.get("name", ""))
-        per_scope[scope_of(ops.get(op, ""), scopes)] += e.get("dur", 0.0)
+        hlo_op = e.get("args", {}).get("hlo_op", "")
+        op = hlo_op or e.get("name", "")
+        op_name = ops.get(op) or ops.get(kernel_key(op), "")
+        scope = scope_of(op_name, scopes)
+        per_scope[scope] += e.get("dur", 0.0)
+        if scope == "unattributed":
+            missed.setdefault(e.get("name", "?"), [0.0, hlo_op, op_name])[0] += e.get("dur", 0.0)
     busy = union_us([(e["ts"], e["ts"] + e.get("dur", 0.0)) for e in kernels])
     span = (max(e["ts"] + e.get("dur", 0.0) for e in kernels)
             - min(e["ts"] for e in kernels)) if kernels else 0.0
@@ -123,6 +158,9 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
         "by_scope": {k: v / 1e3 / iters for k, v in sorted(per_scope.items())},
         "top": [{"name": k[:160], "ms_per_iter": v[1] / 1e3 / iters, "count_per_iter": v[0] / iters}
                 for k, v in ranked],
+        "unattributed_top": [{"name": k[:160], "ms_per_iter": v[0] / 1e3 / iters,
+                              "hlo_op": v[1][:160], "op_name": v[2][:240]}
+                             for k, v in sorted(missed.items(), key=lambda kv: -kv[1][0])[:10]],
         "threads": [{"name": k, "events": int(v[0]), "ms": v[1] / 1e3}
                     for k, v in sorted(threads.items(), key=lambda kv: -kv[1][1])],
     }
