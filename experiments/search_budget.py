@@ -1,0 +1,53 @@
+"""A wider DDPG-WCE search against the default one, paired by episode (issue 37).
+
+    python experiments/search_budget.py --dir experiments/results/search-budget-cpu \
+        --base report-base --arm report-i5p256var25 --blocks assets/novel.json
+
+Both folders are `wce_mjx.evaluate` outputs of the same runs on the same placements; the base
+holds DDPG (the actor) too. Per split and per object: DDPG-WCE of the arm against the base's
+and against the actor, exact McNemar over all the seeds' episodes. Prints markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from wce_mjx import blocks, report, stats  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--dir", required=True)
+    p.add_argument("--base", required=True)
+    p.add_argument("--arm", required=True)
+    p.add_argument("--blocks", required=True)
+    args = p.parse_args(argv)
+    d = ROOT / args.dir
+    base = report.load_outcomes(d / args.base / "table1_outcomes.npz")
+    arm = report.load_outcomes(d / args.arm / "table1_outcomes.npz")["DDPG-WCE"]
+    ids, wce, actor = base["_block_ids"], base["DDPG-WCE"], base["DDPG"]
+    objs = blocks.load(args.blocks)
+    print(f"# {args.arm} against {args.base} ({args.blocks}; paired by episode, exact McNemar)\n")
+    print("| split / object | actor | DDPG-WCE (base) | DDPG-WCE (arm) | arm vs base: "
+          "arm-only, base-only, p | arm vs actor: p |\n|---|---|---|---|---|---|")
+    groups = [(s, stats.split_mask(ids, s, objs)) for s in objs.splits]
+    groups += [(b.name, ids == b.id) for b in objs.blocks]
+    for name, m in groups:
+        if not m.any():
+            continue
+        t = stats.mcnemar_exact(arm[:, m].ravel(), wce[:, m].ravel())
+        ta = stats.mcnemar_exact(arm[:, m].ravel(), actor[:, m].ravel())
+        below = " (below)" if arm[:, m].mean() < actor[:, m].mean() else ""
+        print(f"| {name} | {100 * actor[:, m].mean():.1f}% | {100 * wce[:, m].mean():.1f}% | "
+              f"{100 * arm[:, m].mean():.1f}% | {t['a_only']:.0f}, {t['b_only']:.0f}, "
+              f"p = {t['p_value']:.2g} | {ta['p_value']:.2g}{below} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
