@@ -46,6 +46,10 @@ def test_search_configs_of_approaches():
     assert (ce.iterations, ce.population) == (5, 32)
     w = evaluator.search_config(base, "DDPG-WCE")
     assert (w.actor_init, w.weighted, w.record_best) == (True, True, True)
+    wide = evaluator.search_config(base, evaluator.WIDE)  # DDPG-WCE, searching wider
+    assert (wide.actor_init, wide.weighted, wide.record_best) == (True, True, True)
+    assert (wide.iterations, wide.population, wide.init_var) == (5, 256, 0.25)
+    assert (wide.elites, wide.temperature, wide.kappa) == (base.elites, base.temperature, 0.0)
 
 
 def test_summarise_pairs_and_splits():
@@ -180,6 +184,20 @@ def test_bad_eval_input(capsys, finished_run):
     assert "XYZ" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="search.elites"):
         EvalConfig(search=SearchConfig(population=4, elites=9)).validate()
+
+
+def test_the_wide_row_is_asked_for_and_searches_otherwise(finished_run):
+    """DDPG-WCE-wide is no default row; asked for, it is evaluated on Table I's placements
+    with its own search (its actions differ from DDPG-WCE's from the same actor)."""
+    env, nets, params, _ = evaluate.load(str(finished_run))
+    assert evaluator.WIDE not in evaluate.table_approaches(nets)
+    cfg = EvalConfig(episodes=1)
+    ev = evaluator.Evaluator(env, nets, params, cfg)
+    episodes = evaluator.make_episodes(env, cfg)
+    wce, wide = (np.asarray(ev.actions(a, episodes)) for a in ("DDPG-WCE", evaluator.WIDE))
+    assert wide.shape == wce.shape and np.abs(wide - wce).max() > 1e-3
+    r = evaluate.evaluate(env, nets, params, cfg, (evaluator.WIDE,), progress=False)
+    assert r[evaluator.WIDE].shape == (1, 18) and set(np.unique(r[evaluator.WIDE])) <= {0, 1}
 
 
 def test_physics_flag_swaps_the_grasps_physics_and_says_so(finished_run, capsys):

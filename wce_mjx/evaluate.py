@@ -29,10 +29,12 @@ from tqdm import tqdm
 from wce_mjx import blocks, cli, params, report, runs, sharding, stats
 from wce_mjx.config import IMPLS, ConfigError, EvalConfig
 from wce_mjx.env import GraspEnv
-from wce_mjx.evaluator import LCB, SEARCHES, ChunkStore, Evaluator, make_episodes
+from wce_mjx.evaluator import LCB, SEARCHES, WIDE, ChunkStore, Evaluator, make_episodes
 
 APPROACHES = tuple(report.PAPER_TABLE1)  # Table I's approaches, in the paper's order
-BEYOND = (LCB,)  # rows beyond the paper's, after them (LCB: for an ensemble critic)
+# rows beyond the paper's, after them: LCB (by default for an ensemble critic) and WIDE
+# (asked for by --approaches: the paper's DDPG-WCE with a wider search, evaluator.WIDE_SEARCH)
+BEYOND = (LCB, WIDE)
 # the search switches are set per approach / variant, so no command takes them as flags
 EVAL_SKIP = ("search.actor_init", "search.weighted", "search.record_best")
 
@@ -78,7 +80,7 @@ def load(run: str | Path | tuple[Path, ...], objects: str | None = None,
 
 def table_approaches(nets: Any) -> tuple[str, ...]:
     """Table I's rows for these networks: the paper's, and LCB for an ensemble critic."""
-    return APPROACHES + (BEYOND if nets.ensemble > 1 else ())
+    return APPROACHES + ((LCB,) if nets.ensemble > 1 else ())
 
 
 class Resumable:
@@ -173,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         "table1_per_block.csv and table1_outcomes.npz (per-episode outcomes).")
     cmd.add("--approaches", default=None,
             help=f"comma-separated subset of {','.join(APPROACHES + BEYOND)} (default: the "
-                 f"paper's, and {LCB} for a run whose critic is an ensemble)")
+                 f"paper's, and {LCB} for a run whose critic is an ensemble; {WIDE}: "
+                 f"DDPG-WCE searching 5 x 256 samples from variance 0.25, not the paper's)")
     return cmd.run(_main, argv)
 
 

@@ -30,19 +30,25 @@ from wce_mjx.task import GraspTask
 
 SEARCH_SWITCHES = tuple(search.PRESETS)  # search approaches (and ablation variants)
 LCB = "DDPG-WCE-LCB"  # not in the paper: DDPG-WCE scoring an ensemble's lower bound
-SEARCHES = (*SEARCH_SWITCHES, LCB)
+WIDE = "DDPG-WCE-wide"  # not in the paper: DDPG-WCE searching further from the actor
+# WIDE's search: 5 iterations of 256 samples from an initial variance of 0.25 (the paper's
+# 3 x 64 from 0.09), 6.7x the critic evaluations; chosen on assets/validation.json at the
+# CPU learning check (experiments/results/search-budget-cpu/)
+WIDE_SEARCH = {"iterations": 5, "population": 256, "init_var": 0.25}
+SEARCHES = (*SEARCH_SWITCHES, LCB, WIDE)
 
 
 def search_config(base: SearchConfig, name: str, cfg: EvalConfig | None = None
                   ) -> SearchConfig:
     """The search settings of `base` (R, N, M, sigma^2, T) with the switches of preset `name`
-    (the paper's searches: no lower bound, no anchor), or for LCB DDPG-WCE's switches with
-    `cfg`'s lcb_kappa and lcb_anchor."""
-    p = search.PRESETS["DDPG-WCE" if name == LCB else name]
+    (the paper's searches: no lower bound, no anchor); for LCB DDPG-WCE's switches with
+    `cfg`'s lcb_kappa and lcb_anchor; for WIDE DDPG-WCE's with WIDE_SEARCH's R, N, sigma^2."""
+    p = search.PRESETS["DDPG-WCE" if name in (LCB, WIDE) else name]
     kappa, anchor = (0.0, 0.0) if name != LCB else (
         (cfg or EvalConfig()).lcb_kappa, (cfg or EvalConfig()).lcb_anchor)
-    return dataclasses.replace(base, actor_init=p.actor_init, weighted=p.weighted,
-                               record_best=p.record_best, kappa=kappa, anchor_kappa=anchor)
+    out = dataclasses.replace(base, actor_init=p.actor_init, weighted=p.weighted,
+                              record_best=p.record_best, kappa=kappa, anchor_kappa=anchor)
+    return dataclasses.replace(out, **WIDE_SEARCH) if name == WIDE else out
 
 
 # ----------------------------------------------------------------------------- episodes
