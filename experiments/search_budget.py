@@ -3,9 +3,11 @@
     python experiments/search_budget.py --dir experiments/results/search-budget-cpu \
         --base report-base --arm report-i5p256var25 --blocks assets/novel.json
 
-Both folders are `wce_mjx.evaluate` outputs of the same runs on the same placements; the base
-holds DDPG (the actor) too. Per split and per object: DDPG-WCE of the arm against the base's
-and against the actor, exact McNemar over all the seeds' episodes. Prints markdown.
+Both folders are `wce_mjx.evaluate` outputs of the same runs on the same placements (or one
+folder twice); the base holds DDPG (the actor) too; the arm's row is `--arm_row` (DDPG-WCE, or
+DDPG-WCE-wide for a folder that holds both rows). Per split and per object: the arm's row
+against the base's DDPG-WCE and against the actor, exact McNemar over all the seeds'
+episodes. Prints markdown.
 """
 
 from __future__ import annotations
@@ -26,13 +28,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--base", required=True)
     p.add_argument("--arm", required=True)
     p.add_argument("--blocks", required=True)
+    p.add_argument("--arm_row", default="DDPG-WCE")
     args = p.parse_args(argv)
     d = ROOT / args.dir
     base = report.load_outcomes(d / args.base / "table1_outcomes.npz")
-    arm = report.load_outcomes(d / args.arm / "table1_outcomes.npz")["DDPG-WCE"]
+    arm = report.load_outcomes(d / args.arm / "table1_outcomes.npz")[args.arm_row]
     ids, wce, actor = base["_block_ids"], base["DDPG-WCE"], base["DDPG"]
     objs = blocks.load(args.blocks)
-    print(f"# {args.arm} against {args.base} ({args.blocks}; paired by episode, exact McNemar)\n")
+    print(f"# {args.arm}'s {args.arm_row} against {args.base}'s DDPG-WCE ({args.blocks}; paired "
+          f"by episode, exact McNemar)\n")
     print("| split / object | actor | DDPG-WCE (base) | DDPG-WCE (arm) | arm vs base: "
           "arm-only, base-only, p | arm vs actor: p |\n|---|---|---|---|---|---|")
     groups = [(s, stats.split_mask(ids, s, objs)) for s in objs.splits]
