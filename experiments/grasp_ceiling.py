@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 from wce_mjx import blocks, train  # noqa: E402
 from wce_mjx.config import EvalConfig  # noqa: E402
 from wce_mjx.env import GraspEnv, State, batch_grasp, grasp_to_world, pose_to_action  # noqa: E402
-from wce_mjx.evaluator import grasp_batch, make_episodes  # noqa: E402
+from wce_mjx.evaluator import chunked, grasp_batch, make_episodes  # noqa: E402
 
 
 def candidates(block: blocks.Block, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -74,16 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         act = np.asarray(pose_to_action(jnp.asarray(world), cfg))  # [P, G, 3]
         reach = np.all(np.abs(act) <= 1.0, axis=-1)
         act = np.clip(act, -1.0, 1.0).reshape(-1, 3)
-        pose = np.repeat(poses[idx], len(g), axis=0)
-        n, step, out = len(act), grasp_batch(256), []
-        for i in range(0, n, step):
-            j = min(n, i + step)
-            pad = step - (j - i)
-            st = State(block_id=jnp.full((step,), b.id, jnp.int32),
-                       pose=jnp.asarray(np.pad(pose[i:j], ((0, pad), (0, 0)))))
-            r, _ = batch_grasp(env, st, jnp.asarray(np.pad(act[i:j], ((0, pad), (0, 0)))))
-            out.append(np.asarray(r)[: j - i])
-        lift = (np.concatenate(out) > 0.5).reshape(len(idx), len(g))
+        st = State(block_id=jnp.full((len(act),), b.id, jnp.int32),
+                   pose=jnp.asarray(np.repeat(poses[idx], len(g), axis=0)))
+        r = chunked(lambda s, a: batch_grasp(env, s, a)[0], len(act), grasp_batch(256), st,
+                    jnp.asarray(act))
+        lift = (np.asarray(r) > 0.5).reshape(len(idx), len(g))
         row = {"block": b.id, "name": b.name, "split": b.split, "placements": len(idx),
                "predefined": n_pre, "random": args.grasps,
                "ceiling": float(lift.any(1).mean()),

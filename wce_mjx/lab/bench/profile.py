@@ -139,7 +139,7 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
         n[1] += e.get("dur", 0.0)
         hlo_op = e.get("args", {}).get("hlo_op", "")
         op = hlo_op or e.get("name", "")
-        op_name = ops.get(op) or ops.get(kernel_key(op), "")
+        op_name = ops.get(op, "")  # op_names keys each name as its kernel is named too
         scope = scope_of(op_name, scopes)
         per_scope[scope] += e.get("dur", 0.0)
         if scope == "unattributed":
