@@ -9,7 +9,9 @@
 An arm given as a path with "{seed}" is that folder per seed (any `wce_mjx.evaluate` output
 on the same placements, e.g. the same runs evaluated in another physics); a path without it
 is one evaluation of several seeds (its table1.json's meta names them: seed_ids), of which
-the given seeds are taken. `--blocks` is the object set the arms were evaluated on (default
+the given seeds are taken; several such folders joined by "," are one arm whose seeds come from
+whichever folder evaluated them. `--arm_row` / `--against_row` pair one row of each arm (e.g.
+DDPG-WCE-wide against DDPG-WCE) instead of every row the two have in common. `--blocks` is the object set the arms were evaluated on (default
 the paper's catalog; `assets/novel.json` adds the novel split).
 
 Both arms' Table I (`experiments/results/learning-check/check-<arm>-s<seed>/table1_outcomes.npz`)
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -48,8 +51,15 @@ def _seed_rows(folder: Path, seeds: list[int]) -> list[dict[str, np.ndarray]]:
 
 def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """{approach: rewards [S, E], '_block_ids': [E]} of one arm over `seeds`."""
-    if "{seed}" not in arm and (ROOT / arm / "table1.json").exists():
-        runs = _seed_rows(ROOT / arm, seeds)
+    folders = [ROOT / f for f in arm.split(",")]
+    if "{seed}" not in arm and all((f / "table1.json").exists() for f in folders):
+        ids = {f: json.loads((f / "table1.json").read_text())["meta"].get("seed_ids") or []
+               for f in folders}
+        where = {s: next((f for f in folders if s in ids[f]), None) for s in seeds}
+        if None in where.values():
+            missing = [s for s, f in where.items() if f is None]
+            raise SystemExit(f"{arm}: no folder evaluated seeds {missing} (they have {ids})")
+        runs = [_seed_rows(where[s], [s])[0] for s in seeds]
     else:
         folder = ((lambda s: ROOT / arm.format(seed=s)) if "{seed}" in arm
                   else (lambda s: CHECK / f"check-{arm}-s{s}"))
@@ -63,6 +73,8 @@ def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
 
 def _label(arm: str) -> str:
     """A short column name for an arm: its folder's name without the seed part."""
+    if "," in arm:  # several folders of one arm: their common parent
+        arm = os.path.commonpath(arm.split(","))
     parts = [x for x in Path(arm).parts if "{seed}" not in x]
     return parts[-1] if parts else arm
 
@@ -74,7 +86,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default="0,1")
     p.add_argument("--blocks", default=None,
                    help="the object set both arms were evaluated on (default: the paper's)")
+    p.add_argument("--arm_row", default=None, help="pair only this row of the arm ...")
+    p.add_argument("--against_row", default=None, help="... with this row of --against")
     args = p.parse_args(argv)
+    if (args.arm_row is None) != (args.against_row is None):
+        raise SystemExit("--arm_row and --against_row go together")
     seeds = [int(s) for s in args.seeds.split(",") if s]
     a, b = outcomes(args.arm, seeds), outcomes(args.against, seeds)
     if not np.array_equal(a["_block_ids"], b["_block_ids"]):
@@ -85,12 +101,17 @@ def main(argv: list[str] | None = None) -> int:
           f"(paired by episode, exact McNemar over all the seeds' episodes)\n")
     print(f"| approach | split | {la} | {lb} | per seed ({la}/{lb}) | {la}-only | {lb}-only | p |"
           f"\n|---|---|---|---|---|---|---|---|")
-    for name in (k for k in a if k != "_block_ids" and k in b):
+    pairs = ([(args.arm_row, args.against_row)] if args.arm_row
+             else [(k, k) for k in a if k != "_block_ids" and k in b])
+    for ra, rb in pairs:
+        if ra not in a or rb not in b:
+            raise SystemExit(f"no row {ra!r} in {args.arm} or {rb!r} in {args.against}")
+        name = ra if ra == rb else f"{ra} vs {rb}"
         for split in objs.splits:
             m = stats.split_mask(a["_block_ids"], split, objs)
             if not m.any():
                 continue
-            x, y = a[name][:, m], b[name][:, m]
+            x, y = a[ra][:, m], b[rb][:, m]
             t = stats.mcnemar_exact(x.ravel(), y.ravel())
             per = ", ".join(f"{100 * u:.1f}/{100 * v:.1f}"
                             for u, v in zip(x.mean(1), y.mean(1), strict=True))

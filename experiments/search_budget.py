@@ -7,7 +7,8 @@ Both folders are `wce_mjx.evaluate` outputs of the same runs on the same placeme
 folder twice); the base holds DDPG (the actor) too; the arm's row is `--arm_row` (DDPG-WCE, or
 DDPG-WCE-wide for a folder that holds both rows). Per split and per object: the arm's row
 against the base's DDPG-WCE and against the actor, exact McNemar over all the seeds'
-episodes. Prints markdown.
+episodes. Prints markdown. A folder given as several names joined by "," is their seeds in
+that order (give base and arm the same list, so that their seeds pair).
 """
 
 from __future__ import annotations
@@ -16,10 +17,21 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from wce_mjx import blocks, report, stats  # noqa: E402
+
+
+def _load(d: Path, names: str) -> dict[str, np.ndarray]:
+    """{row: rewards [S, E], '_block_ids': [E]}: the seeds of the folders `names` (","), in order."""
+    runs = [report.load_outcomes(d / n / "table1_outcomes.npz") for n in names.split(",")]
+    if any(not np.array_equal(r["_block_ids"], runs[0]["_block_ids"]) for r in runs):
+        raise SystemExit(f"{names}: the folders' Table I episodes differ in their blocks")
+    return {"_block_ids": runs[0]["_block_ids"],
+            **{a: np.concatenate([r[a] for r in runs]) for a in runs[0] if a != "_block_ids"}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,8 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arm_row", default="DDPG-WCE")
     args = p.parse_args(argv)
     d = ROOT / args.dir
-    base = report.load_outcomes(d / args.base / "table1_outcomes.npz")
-    arm = report.load_outcomes(d / args.arm / "table1_outcomes.npz")[args.arm_row]
+    base, arm = _load(d, args.base), _load(d, args.arm)[args.arm_row]
     ids, wce, actor = base["_block_ids"], base["DDPG-WCE"], base["DDPG"]
     objs = blocks.load(args.blocks)
     print(f"# {args.arm}'s {args.arm_row} against {args.base}'s DDPG-WCE ({args.blocks}; paired "
