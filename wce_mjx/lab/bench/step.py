@@ -19,7 +19,8 @@ MuJoCo Warp's own, outside the scopes, so its rows have the top kernels and no s
 
 Rows, per impl and batch (I3 grasps as bench world's; the last batch again with the mixed blocks):
 wall_ms (median of 3 calls), busy_ms, kernels, stage_ms and stage_share (of the attributed
-kernel time), top kernels. `python -m wce_mjx.lab.bench step [--quick]` -> step.json.
+kernel time), top kernels, and unattributed_top (the unattributed ones, each with the HLO op
+and op_name looked up). `python -m wce_mjx.lab.bench step [--quick]` -> step.json.
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ def profile_batch(env: E.GraspEnv, n: int, mixed: bool = False) -> dict[str, Any
             "busy_share": s["busy_share"], "kernels": s["kernels_per_iter"],
             "stage_ms": s["by_scope"],
             "stage_share": {k: v / total for k, v in staged.items()} if total else {},
-            "kernel_source": s["kernel_source"], "top": s["top"][:15]}
+            "kernel_source": s["kernel_source"], "top": s["top"][:15],
+            "unattributed_top": s["unattributed_top"]}
 
 
 def run(quick: bool, out: Path = DEFAULT_OUT, impls: tuple[str, ...] = ("jax",)
