@@ -200,8 +200,42 @@ def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(on
     assert e.value.code == 2
 
 
+@pytest.mark.optimized
+@pytest.mark.xdist_group("one_seed")
+def test_a_row_beyond_the_paper_is_added_to_a_finished_folder_from_its_stored_chunks(
+        one_seed, folders, capsys):
+    """--beyond DDPG-WCE-wide on a finished folder: nothing trains, both Table I stages run
+    again with the wide row after the paper's, the paper's rows are the stored episodes (no
+    chunk of theirs computed again), and the same command again does nothing."""
+    assert one_seed.finished == 0
+    run_dir, out = _from(one_seed, folders)
+    before = report.load_outcomes(out / "table1_outcomes.npz")
+    wide = [*TINY, "--beyond", "DDPG-WCE-wide"]
+    capsys.readouterr()
+    assert reproduce.main(wide) == 0
+    log = capsys.readouterr().out
+    assert "ddpg: done before" in log and "ddpg: seed 0" not in log
+    for i, name in enumerate(("DDPG", "CE", "DDPG-CE", "DDPG-WCE"), 1):  # read back
+        assert f"table1: {name} ({i}/5, 0 chunks computed" in log, name
+    assert "table1: DDPG-WCE-wide (5/5, 2 chunks computed" in log  # its search and grasps
+    assert "table1: DDPG-WCE-wide (6/6, 0 chunks computed" in log  # table1_sl: stored
+    st = _stages(out)
+    assert st["table1"]["approaches"] == ["DDPG", "CE", "DDPG-CE", "DDPG-WCE", "DDPG-WCE-wide"]
+    assert st["table1_sl"]["approaches"][-1] == "DDPG-WCE-wide"
+    after = report.load_outcomes(out / "table1_outcomes.npz")
+    for a in ("SL", "DDPG", "CE", "DDPG-CE", "DDPG-WCE"):
+        np.testing.assert_array_equal(after[a], before[a])
+    assert after["DDPG-WCE-wide"].shape == (1, 18)
+    table = json.loads((out / "table1.json").read_text())
+    assert "DDPG-WCE-wide" in table["splits"]["test"]
+    calls = {s: len(v["calls"]) for s, v in _stages(out).items()}
+    assert reproduce.main(wide) == 0 and reproduce.main(TINY) == 0  # done, with or without it
+    assert {s: len(v["calls"]) for s, v in _stages(out).items()} == calls
+
+
 @pytest.mark.parametrize("argv,needle", [
     (["--time-limit", "0"], "--time-limit"),
+    (["--beyond", "DDPG-WCE-LCB"], "--beyond"),
     (["--novel", "nothing.json"], "nothing.json"),
     (["--preset", "nope"], "preset"),
     (["--episodes", "0"], "episodes"),

@@ -16,6 +16,11 @@ ends (so any prefix of the run is usable on its own):
   sl         the supervised baseline (`--sl_seeds`, default 1), kept like DDPG's seeds
   table1_sl  Table I again with SL's row
 
+`--beyond DDPG-WCE-wide` adds that row (not the paper's: DDPG-WCE with evaluator.WIDE_SEARCH)
+to both Table I stages; a finished results folder given it runs Table I again and the stages
+after it, every chunk it holds read back, not computed. An ensemble critic's LCB row is added
+by itself.
+
 SL comes after the DDPG results because it is the baseline: a run cut short still has
 DDPG-WCE's Table I and ablation.
 
@@ -63,6 +68,7 @@ from wce_mjx import (
     checkpoints,
     cli,
     evaluate,
+    evaluator,
     figures,
     params,
     report,
@@ -105,6 +111,7 @@ class Plan:
     out: Path
     eval_objects: str  # the object set Table I and the ablation evaluate on
     deadline: float | None  # time.time() past which nothing new starts
+    beyond: tuple[str, ...] = ()  # Table I's rows beyond the paper's asked for (--beyond)
 
     @property
     def seeds(self) -> list[int]:
@@ -207,6 +214,11 @@ def make_plan(args: argparse.Namespace) -> Plan:
     ecfg = cli.apply(EvalConfig(episodes=extra["episodes"]),
                      cli.overrides(args, EvalConfig, skip=evaluate.EVAL_SKIP))
     ecfg.validate()
+    beyond = tuple(dict.fromkeys(a for a in args.beyond.split(",") if a))
+    bad = [a for a in beyond if a not in BEYOND]
+    if bad:
+        raise ConfigError(f"--beyond: unknown {bad}; known: {list(BEYOND)} (an ensemble "
+                          f"critic's {evaluate.LCB} is added by itself)")
     train_set = blocks.load(cfg.env.objects)
     if args.novel == "none":
         eval_objects = cfg.env.objects
@@ -219,7 +231,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
         raise ConfigError(f"{run_dir} is one run for all seeds (an earlier layout); this "
                           f"command trains a run per seed: pass --run_name NEW")
     plan = Plan(cfg, ecfg, run_dir, out, str(eval_objects),
-                None if limit_s is None else time.time() + limit_s)
+                None if limit_s is None else time.time() + limit_s, beyond)
     for s in plan.seeds:
         for folder in (plan.seed_dir(s), plan.kept_dir(s)):
             if (folder / "config.json").exists():
@@ -347,6 +359,8 @@ class Reproduction:
         return (entry.get("status") == "skipped"
                 or (entry.get("status") == "done" and entry.get("seeds") == self.plan.seeds
                     and (not stage.sl or _sl_seeds_of(entry) == self.plan.sl_seeds)
+                    and (stage.name not in TABLE1_STAGES
+                         or set(self.plan.beyond) <= set(entry.get("approaches", [])))
                     and all((self.plan.out / f).exists() for f in stage.outputs)))
 
     def run(self) -> int:
@@ -440,13 +454,17 @@ class Reproduction:
         return {"approaches": list(names), "episodes": int(len(ev.episodes.block_ids)),
                 "evaluated_seeds": meta["seed_ids"], "sl_seeds": meta["sl_seed_ids"]}
 
+    def _rows(self) -> tuple[str, ...]:
+        """Table I's rows: the paper's, LCB for an ensemble, then --beyond's."""
+        return tuple(dict.fromkeys(evaluate.table_approaches(self.evaluation().nets)
+                                   + self.plan.beyond))
+
     def stage_table1(self) -> dict[str, Any]:
-        rows = evaluate.table_approaches(self.evaluation().nets)
-        return self._table1(tuple(a for a in rows if a != "SL"))
+        return self._table1(tuple(a for a in self._rows() if a != "SL"))
 
     def stage_table1_sl(self) -> dict[str, Any]:
         figures.training_curves(self.evaluation().run_dirs, self.plan.out / "training_curves.png")
-        return self._table1(evaluate.table_approaches(self.evaluation().nets))
+        return self._table1(self._rows())
 
     def stage_ablation(self) -> dict[str, Any]:
         t0, ev = time.time(), self.evaluation()
@@ -485,6 +503,9 @@ STAGES = (
     Stage("table1_sl", Reproduction.stage_table1_sl, ("table1.json",), sl=True),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
+TABLE1_STAGES = ("table1", "table1_sl")
+BEYOND = (evaluate.WIDE,)  # --beyond's choices
+_WIDE = evaluator.WIDE_SEARCH
 
 
 # ----------------------------------------------------------------------------- command line
@@ -511,6 +532,12 @@ def command() -> cli.Command:
             help="object set of the final evaluation; it must include the training set "
                  "(default: assets/novel.json, the paper's 18 blocks and 8 novel objects: a "
                  "novel column); 'none': the training set alone")
+    cmd.add("--beyond", default="", metavar="ROWS",
+            help=f"comma-separated rows beyond the paper's to add to Table I: {evaluate.WIDE} "
+                 f"(DDPG-WCE's search with {_WIDE['iterations']} iterations of "
+                 f"{_WIDE['population']} samples from an initial variance of "
+                 f"{_WIDE['init_var']}); default none. A finished folder given a row it lacks "
+                 f"runs Table I again and the stages after it, from its stored chunks")
     cmd.add_blocks("object set to train on (the same as --env.objects; default the paper's "
                    "18 blocks)")
     cmd.add_out("results folder (default experiments/results/<run_name>; the run folders "
