@@ -59,8 +59,8 @@ def test_profile_summary_counts_stream_kernels_once_and_attributes_scopes():
 
 def test_gpu_kernel_names_and_fusions_without_metadata_find_their_scope():
     """A GPU kernel is named after its instruction with "." written "_" (and its event may
-    carry no hlo_op); a fusion without metadata takes its fused computation's op_name. What
-    stays unattributed is listed with what was looked up."""
+    carry no hlo_op, or a command buffer's); a fusion without metadata takes its fused
+    computation's op_name. What stays unattributed is listed with what was looked up."""
     text = """
 %fused_computation.2 (param_0.1: f32[4]) -> f32[4] {
   %param_0.1 = f32[4]{0} parameter(0)
@@ -83,9 +83,11 @@ metadata={op_name="jit(g)/collision/add"}
     ev = [{"ph": "X", "pid": 1, "tid": 7, "name": n, "ts": ts, "dur": 10, "args": a}
           for n, ts, a in (("input_reduce_fusion_2", 0, {}),
                            ("loop_add_fusion_1", 20, {"hlo_op": "loop_add_fusion.1"}),
-                           ("memcpy32_post", 40, {}))]
+                           ("memcpy32_post", 40, {}),
+                           # inside a command buffer (a CUDA graph), hlo_op names the buffer
+                           ("input_reduce_fusion_2", 60, {"hlo_op": "command_buffer_5"}))]
     s = profile.summarise_trace(meta + ev, 1, ops, scopes=("solve", "collision"))
-    assert s["by_scope"] == pytest.approx({"solve": 0.01, "collision": 0.01,
+    assert s["by_scope"] == pytest.approx({"solve": 0.02, "collision": 0.01,
                                            "unattributed": 0.01})
     assert s["unattributed_top"] == [{"name": "memcpy32_post", "ms_per_iter": 0.01,
                                       "hlo_op": "", "op_name": ""}]

@@ -107,8 +107,8 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
     GPU the kernels are the events of its "Stream" threads (the other threads repeat them as
     XLA ops and modules); on the CPU, the events that name an HLO op (args "hlo_op"; a while
     loop's op then contains its body's, so CPU scope totals count nested ops twice). ops:
-    instruction name -> op_name (`op_names`), to attribute each kernel, by its "hlo_op"
-    argument or else its name, to a scope of `scopes`. skip_loops: leave out the CPU events of
+    instruction name -> op_name (`op_names`), to attribute each kernel, by its name or else its
+    "hlo_op" argument, to a scope of `scopes`. skip_loops: leave out the CPU events of
     while / conditional ops (they contain their bodies' events: counted once, not twice)."""
     names: dict[tuple[Any, Any], str] = {}
     procs: dict[Any, str] = {}
@@ -138,8 +138,9 @@ def summarise_trace(events: list[dict[str, Any]], iters: int, ops: dict[str, str
         n[0] += 1
         n[1] += e.get("dur", 0.0)
         hlo_op = e.get("args", {}).get("hlo_op", "")
-        op = hlo_op or e.get("name", "")
-        op_name = ops.get(op, "")  # op_names keys each name as its kernel is named too
+        # the kernel's own name first (op_names keys each instruction as its kernel is named
+        # too): inside an XLA command buffer (a CUDA graph) hlo_op names the buffer instead
+        op_name = ops.get(e.get("name", ""), "") or ops.get(hlo_op, "")
         scope = scope_of(op_name, scopes)
         per_scope[scope] += e.get("dur", 0.0)
         if scope == "unattributed":
