@@ -11,8 +11,9 @@ on the same placements, e.g. the same runs evaluated in another physics); a path
 is one evaluation of several seeds (its table1.json's meta names them: seed_ids), of which
 the given seeds are taken; several such folders joined by "," are one arm whose seeds come from
 whichever folder evaluated them. `--arm_row` / `--against_row` pair one row of each arm (e.g.
-DDPG-WCE-wide against DDPG-WCE) instead of every row the two have in common. `--blocks` is the object set the arms were evaluated on (default
-the paper's catalog; `assets/novel.json` adds the novel split).
+DDPG-WCE-wide against DDPG-WCE) instead of every row the two have in common. `--blocks` is
+the object set the arms were evaluated on (default the paper's catalog; `assets/novel.json`
+adds the novel split).
 
 Both arms' Table I (`experiments/results/learning-check/check-<arm>-s<seed>/table1_outcomes.npz`)
 use the same placements (EvalConfig.placement_seed) and block order, so episode k of one is
@@ -59,14 +60,24 @@ def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
         if None in where.values():
             missing = [s for s, f in where.items() if f is None]
             raise SystemExit(f"{arm}: no folder evaluated seeds {missing} (they have {ids})")
-        runs = [_seed_rows(where[s], [s])[0] for s in seeds]
+        row: dict[int, dict[str, np.ndarray]] = {}
+        for f in folders:  # each folder read once, for the seeds taken from it
+            mine = [s for s in seeds if where[s] == f]
+            row.update(zip(mine, _seed_rows(f, mine), strict=True) if mine else ())
+        runs = [row[s] for s in seeds]
     else:
         folder = ((lambda s: ROOT / arm.format(seed=s)) if "{seed}" in arm
                   else (lambda s: CHECK / f"check-{arm}-s{s}"))
         runs = [report.load_outcomes(folder(s) / "table1_outcomes.npz") for s in seeds]
+    return stack(runs, arm)
+
+
+def stack(runs: list[dict[str, np.ndarray]], what: str) -> dict[str, np.ndarray]:
+    """Outcome dicts of the same placements ({row: [S_i, E], '_block_ids': [E]}) -> one, their
+    seeds concatenated in order."""
     ids = runs[0]["_block_ids"]
     if any(not np.array_equal(r["_block_ids"], ids) for r in runs):
-        raise SystemExit(f"{arm}: the seeds' Table I episodes differ in their blocks")
+        raise SystemExit(f"{what}: the seeds' Table I episodes differ in their blocks")
     return {"_block_ids": ids, **{a: np.concatenate([r[a] for r in runs])
                                   for a in runs[0] if a != "_block_ids"}}
 

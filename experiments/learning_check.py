@@ -118,7 +118,8 @@ ARMS: dict[str, list[str]] = {  # arm -> its own flags
     "poly-explore": [*G16, "--env.objects", "assets/polycubes.json",
                      "--ddpg.search_in_training", "explore"],
     # issue 37: the defaults with every collected action DDPG-WCE's, the paper-scale arm that
-    # with the wide search reaches 95.4% on the novel shapes (experiments/results/sit-explore-wide-gpu)
+    # with the wide search reaches 95.4% on the novel shapes
+    # (experiments/results/sit-explore-wide-gpu)
     "explore": [*G16, "--ddpg.search_in_training", "explore"],
 }
 # arms whose Table I is evaluated with these wce_mjx.evaluate flags (default: the run's own set)

@@ -22,16 +22,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from check_versus import stack  # noqa: E402  (this script's folder is on sys.path)
+
 from wce_mjx import blocks, report, stats  # noqa: E402
 
 
 def _load(d: Path, names: str) -> dict[str, np.ndarray]:
-    """{row: rewards [S, E], '_block_ids': [E]}: the seeds of the folders `names` (","), in order."""
-    runs = [report.load_outcomes(d / n / "table1_outcomes.npz") for n in names.split(",")]
-    if any(not np.array_equal(r["_block_ids"], runs[0]["_block_ids"]) for r in runs):
-        raise SystemExit(f"{names}: the folders' Table I episodes differ in their blocks")
-    return {"_block_ids": runs[0]["_block_ids"],
-            **{a: np.concatenate([r[a] for r in runs]) for a in runs[0] if a != "_block_ids"}}
+    """{row: rewards [S, E], '_block_ids': [E]}: the seeds of the folders `names` (","), in
+    order."""
+    return stack([report.load_outcomes(d / n / "table1_outcomes.npz") for n in names.split(",")],
+                 names)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,7 +29,7 @@ from tqdm import tqdm
 from wce_mjx import blocks, cli, params, report, runs, sharding, stats
 from wce_mjx.config import IMPLS, ConfigError, EvalConfig
 from wce_mjx.env import GraspEnv
-from wce_mjx.evaluator import LCB, SEARCHES, WIDE, ChunkStore, Evaluator, make_episodes
+from wce_mjx.evaluator import LCB, SEARCHES, WIDE, WIDE_SEARCH, ChunkStore, Evaluator, make_episodes
 
 APPROACHES = tuple(report.PAPER_TABLE1)  # Table I's approaches, in the paper's order
 # rows beyond the paper's, after them: LCB (by default for an ensemble critic) and WIDE
@@ -176,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     cmd.add("--approaches", default=None,
             help=f"comma-separated subset of {','.join(APPROACHES + BEYOND)} (default: the "
                  f"paper's, and {LCB} for a run whose critic is an ensemble; {WIDE}: "
-                 f"DDPG-WCE searching 5 x 256 samples from variance 0.25, not the paper's)")
+                 f"DDPG-WCE searching {WIDE_SEARCH['iterations']} x "
+                 f"{WIDE_SEARCH['population']} samples from variance "
+                 f"{WIDE_SEARCH['init_var']}, not the paper's)")
     return cmd.run(_main, argv)
 
 

@@ -505,7 +505,6 @@ STAGES = (
 STAGE_NAMES = tuple(s.name for s in STAGES)
 TABLE1_STAGES = ("table1", "table1_sl")
 BEYOND = (evaluate.WIDE,)  # --beyond's choices
-_WIDE = evaluator.WIDE_SEARCH
 
 
 # ----------------------------------------------------------------------------- command line
@@ -532,11 +531,12 @@ def command() -> cli.Command:
             help="object set of the final evaluation; it must include the training set "
                  "(default: assets/novel.json, the paper's 18 blocks and 8 novel objects: a "
                  "novel column); 'none': the training set alone")
+    wide = evaluator.WIDE_SEARCH
     cmd.add("--beyond", default="", metavar="ROWS",
             help=f"comma-separated rows beyond the paper's to add to Table I: {evaluate.WIDE} "
-                 f"(DDPG-WCE's search with {_WIDE['iterations']} iterations of "
-                 f"{_WIDE['population']} samples from an initial variance of "
-                 f"{_WIDE['init_var']}); default none. A finished folder given a row it lacks "
+                 f"(DDPG-WCE's search with {wide['iterations']} iterations of "
+                 f"{wide['population']} samples from an initial variance of "
+                 f"{wide['init_var']}); default none. A finished folder given a row it lacks "
                  f"runs Table I again and the stages after it, from its stored chunks")
     cmd.add_blocks("object set to train on (the same as --env.objects; default the paper's "
                    "18 blocks)")
