@@ -62,7 +62,10 @@ def finished_run(tmp_path_factory):
 
 def pytest_collection_modifyitems(config, items):
     """The tests of the shared tiny run go to one pytest-xdist worker (`--dist loadgroup`),
-    which trains it once."""
+    which trains it once. test_reproduce's pipeline tests join them (marked with the same
+    group): their seeds' runs have the tiny run's programs (`train.program_config`), which
+    the smoke preset's host callbacks (C MuJoCo) keep out of the persistent cache, so only
+    the same process reuses them (`train.build`)."""
     for item in items:
         if "finished_run" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group("finished_run"))

@@ -42,8 +42,8 @@ def _stages(out):
 def one_seed(tmp_path_factory):
     """TINY stopped by its time limit (0.06 s: training starts, then stops after its first
     chunk with a checkpoint), then finished by the same command: the folders as that left
-    them, and what the stopped call had written. Both pipeline tests start from a copy (one
-    xdist group, so that it runs once)."""
+    them, and what the stopped call had written. The pipeline tests start from a copy (one
+    xdist group, so that it runs once: the shared tiny run's, whose programs it reuses)."""
     base = tmp_path_factory.mktemp("one_seed")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(runs, "RUNS", base / "runs")
@@ -67,7 +67,7 @@ def _from(one_seed, folders):
 
 
 @pytest.mark.optimized
-@pytest.mark.xdist_group("one_seed")
+@pytest.mark.xdist_group("finished_run")
 def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(one_seed, folders,
                                                                         capsys):
     stopped, finished = one_seed.stopped, one_seed.finished
@@ -137,8 +137,10 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(one_seed
     assert reproduce.main(TINY) == 0
     log = capsys.readouterr().out
     assert "ddpg: done before" in log
-    for s in reproduce.STAGE_NAMES[1:]:  # the stages after one that ran again, run again
+    for s in ("table1", "table1_sl"):  # it, and the stages that read or rewrite its files
         assert f"{s}: starting" in log, s
+    for s in ("ablation", "figures", "sl"):  # the stages that do not
+        assert f"{s}: done before" in log, s
     assert "chunks computed" in log and " 0 chunks computed" in log
     assert " 1 chunks computed" not in log and " 2 chunks computed" not in log
     np.testing.assert_array_equal(report.load_outcomes(out / "table1_outcomes.npz")["SL"],
@@ -158,7 +160,7 @@ def test_pipeline_stops_at_its_time_limit_and_the_same_command_finishes(one_seed
 
 
 @pytest.mark.optimized
-@pytest.mark.xdist_group("one_seed")
+@pytest.mark.xdist_group("finished_run")
 def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(one_seed, folders):
     """--seeds 1, then --seeds 2: seed 0 is not trained again, seed 1 is trained in its own
     run, and Table I covers both; seed 0's rows are the episodes it had alone."""
@@ -201,20 +203,25 @@ def test_a_larger_seed_count_adds_seeds_and_evaluates_them_with_the_kept_ones(on
 
 
 @pytest.mark.optimized
-@pytest.mark.xdist_group("one_seed")
+@pytest.mark.xdist_group("finished_run")
 def test_a_row_beyond_the_paper_is_added_to_a_finished_folder_from_its_stored_chunks(
         one_seed, folders, capsys):
-    """--beyond DDPG-WCE-wide on a finished folder: nothing trains, both Table I stages run
-    again with the wide row after the paper's, the paper's rows are the stored episodes (no
+    """--beyond DDPG-WCE-wide on a finished folder: nothing trains, only the two Table I stages
+    run again, with the wide row after the paper's, the paper's rows are the stored episodes (no
     chunk of theirs computed again), and the same command again does nothing."""
     assert one_seed.finished == 0
     run_dir, out = _from(one_seed, folders)
     before = report.load_outcomes(out / "table1_outcomes.npz")
+    calls0 = {s: len(v["calls"]) for s, v in _stages(out).items()}
     wide = [*TINY, "--beyond", "DDPG-WCE-wide"]
     capsys.readouterr()
     assert reproduce.main(wide) == 0
     log = capsys.readouterr().out
     assert "ddpg: done before" in log and "ddpg: seed 0" not in log
+    for stage in ("ablation", "figures", "sl"):  # they read nothing Table I's row changes
+        assert f"{stage}: done before" in log, stage
+    grew = {s for s, v in _stages(out).items() if len(v["calls"]) > calls0[s]}
+    assert grew == {"table1", "table1_sl"}, grew
     for i, name in enumerate(("DDPG", "CE", "DDPG-CE", "DDPG-WCE"), 1):  # read back
         assert f"table1: {name} ({i}/5, 0 chunks computed" in log, name
     assert "table1: DDPG-WCE-wide (5/5, 2 chunks computed" in log  # its search and grasps

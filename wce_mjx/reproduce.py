@@ -17,9 +17,10 @@ ends (so any prefix of the run is usable on its own):
   table1_sl  Table I again with SL's row
 
 `--beyond DDPG-WCE-wide` adds that row (not the paper's: DDPG-WCE with evaluator.WIDE_SEARCH)
-to both Table I stages; a finished results folder given it runs Table I again and the stages
-after it, every chunk it holds read back, not computed. An ensemble critic's LCB row is added
-by itself.
+to both Table I stages; a finished results folder given it runs only the Table I stages
+again, every chunk it holds read back, not computed. A stage runs again when a stage whose
+results it reads (`Stage.inputs`) ran in the same command: new seeds re-run every stage.
+An ensemble critic's LCB row is added by itself.
 
 SL comes after the DDPG results because it is the baseline: a run cut short still has
 DDPG-WCE's Table I and ablation.
@@ -319,12 +320,14 @@ def _mark_trains(run_dir: Path, phase: str) -> None:
 @dataclasses.dataclass(frozen=True)
 class Stage:
     """One stage: its function (Reproduction -> extra provenance), the results-folder files
-    it leaves (a stage is done when its provenance says so and they exist), and whether it
-    belongs to SL (skipped without train_sl)."""
+    it leaves (a stage is done when its provenance says so and they exist), the stages whose
+    results it reads or rewrites (it runs again when one of them ran in the same command),
+    and whether it belongs to SL (skipped without train_sl)."""
 
     name: str
     run: Callable[[Reproduction], dict[str, Any]]
     outputs: tuple[str, ...]
+    inputs: tuple[str, ...] = ()
     sl: bool = False
 
 
@@ -364,12 +367,12 @@ class Reproduction:
                     and all((self.plan.out / f).exists() for f in stage.outputs)))
 
     def run(self) -> int:
-        rerun = False  # a stage that runs makes every later one run again (its inputs may
-        for stage in STAGES:  # have changed; evaluations then find their chunks stored)
-            if not rerun and self.done(stage):
+        ran: set[str] = set()  # a stage runs again after a stage it reads ran (its inputs
+        for stage in STAGES:  # may have changed; evaluations then find their chunks stored)
+            if not ran & set(stage.inputs) and self.done(stage):
                 self.log(f"{stage.name}: done before")
                 continue
-            rerun = True
+            ran.add(stage.name)
             if stage.sl and not self.plan.train.train_sl:
                 self.prov.record(stage.name, "skipped", 0.0, {}, why="train_sl false")
                 continue
@@ -496,11 +499,14 @@ def _sl_seeds_of(entry: dict[str, Any]) -> list[int]:
 
 STAGES = (
     Stage("ddpg", Reproduction.stage_ddpg, ("metrics.jsonl",)),
-    Stage("table1", Reproduction.stage_table1, ("table1.json", "table1_outcomes.npz")),
-    Stage("ablation", Reproduction.stage_ablation, ("ablation.json", "ablation_outcomes.npz")),
-    Stage("figures", Reproduction.stage_figures, ("figures.json",)),
-    Stage("sl", Reproduction.stage_sl, ("metrics.jsonl",), sl=True),
-    Stage("table1_sl", Reproduction.stage_table1_sl, ("table1.json",), sl=True),
+    Stage("table1", Reproduction.stage_table1, ("table1.json", "table1_outcomes.npz"),
+          ("ddpg",)),
+    Stage("ablation", Reproduction.stage_ablation, ("ablation.json", "ablation_outcomes.npz"),
+          ("ddpg",)),
+    Stage("figures", Reproduction.stage_figures, ("figures.json",), ("ddpg",)),
+    Stage("sl", Reproduction.stage_sl, ("metrics.jsonl",), ("ddpg",), sl=True),
+    Stage("table1_sl", Reproduction.stage_table1_sl, ("table1.json",),
+          ("ddpg", "table1", "sl"), sl=True),  # table1: it rewrites table1's files
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 TABLE1_STAGES = ("table1", "table1_sl")
