@@ -6,6 +6,7 @@ the other tests run only there.
 """
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -101,20 +102,24 @@ def test_sharded_search_equals_one_device():
 
 
 @needs4
-def test_sharded_evaluation_equals_one_device():
+def test_sharded_evaluation_equals_one_device(tmp_path):
     from wce_mjx import evaluate
     from wce_mjx.config import CameraConfig, EnvConfig, EvalConfig
     from wce_mjx.env import GraspEnv
 
-    env = GraspEnv(EnvConfig(camera=CameraConfig(image_size=16)))
+    catalog = json.loads((Path(__file__).resolve().parents[1] / "assets" / "blocks.json")
+                         .read_text())
+    small = tmp_path / "set.json"  # cube, I2, L3: a smaller MJX world than the catalog's,
+    small.write_text(json.dumps({**catalog, "blocks": catalog["blocks"][:3]}))  # same code
+    env = GraspEnv(EnvConfig(objects=str(small), camera=CameraConfig(image_size=16)))
     nets = make_networks(NetworkConfig(channels=(4, 4), kernels=(3, 3), hidden=(16, 8),
                                        critic="paper"),
                          (16, 16, 4), 3)
     actor, critic = jax.vmap(nets.init)(jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)]))
     params = {"actor": actor, "critic": critic, "sl": actor}
-    # padding + several chunks; chunks of 16 (a multiple of 4) give one and four devices the
-    # same shapes, so the four-device call reuses the one-device trace of the MJX grasp
-    cfg = EvalConfig(episodes=1, search_chunk=8, grasp_chunk=16)
+    # 2 seeds x 3 blocks = 6 episodes: padding + several chunks; chunks of 4 (a multiple of
+    # 4) give one and four devices the same shapes
+    cfg = EvalConfig(episodes=1, search_chunk=4, grasp_chunk=4)
     one = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=1)
     four = evaluate.evaluate(env, nets, params, cfg, ("DDPG-WCE",), False, devices=4)
     np.testing.assert_array_equal(one["DDPG-WCE"], four["DDPG-WCE"])
