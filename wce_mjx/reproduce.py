@@ -543,7 +543,7 @@ def command() -> cli.Command:
                  f"(DDPG-WCE's search with {wide['iterations']} iterations of "
                  f"{wide['population']} samples from an initial variance of "
                  f"{wide['init_var']}); default none. A finished folder given a row it lacks "
-                 f"runs Table I again and the stages after it, from its stored chunks")
+                 f"runs only the Table I stages again, its other rows read from the stored chunks")
     cmd.add_blocks("object set to train on (the same as --env.objects; default the paper's "
                    "18 blocks)")
     cmd.add_out("results folder (default experiments/results/<run_name>; the run folders "
