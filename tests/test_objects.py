@@ -74,7 +74,6 @@ def test_sets_load_with_their_splits_and_parts(custom_env):
     assert m.geom(layout.palm).name == "palm"
 
 
-@pytest.mark.optimized  # 29 s against 35 s with most optimisations off (a long MJX grasp)
 def test_mixed_batch_grasps_agree_with_native_mujoco(custom_env):
     """One compiled call over catalog, novel, custom polycube and mesh objects: every good
     grasp lifts its object, every bad one (beside it: the nearer finger clears it) does not,
