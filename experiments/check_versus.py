@@ -63,7 +63,8 @@ def outcomes(arm: str, seeds: list[int]) -> dict[str, np.ndarray]:
         row: dict[int, dict[str, np.ndarray]] = {}
         for f in folders:  # each folder read once, for the seeds taken from it
             mine = [s for s in seeds if where[s] == f]
-            row.update(zip(mine, _seed_rows(f, mine), strict=True) if mine else ())
+            if mine:
+                row.update(zip(mine, _seed_rows(f, mine), strict=True))
         runs = [row[s] for s in seeds]
     else:
         folder = ((lambda s: ROOT / arm.format(seed=s)) if "{seed}" in arm

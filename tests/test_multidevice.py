@@ -103,12 +103,11 @@ def test_sharded_search_equals_one_device():
 
 @needs4
 def test_sharded_evaluation_equals_one_device(tmp_path):
-    from wce_mjx import evaluate
+    from wce_mjx import blocks, evaluate
     from wce_mjx.config import CameraConfig, EnvConfig, EvalConfig
     from wce_mjx.env import GraspEnv
 
-    catalog = json.loads((Path(__file__).resolve().parents[1] / "assets" / "blocks.json")
-                         .read_text())
+    catalog = json.loads(blocks.ASSET.read_text())
     small = tmp_path / "set.json"  # cube, I2, L3: a smaller MJX world than the catalog's,
     small.write_text(json.dumps({**catalog, "blocks": catalog["blocks"][:3]}))  # same code
     env = GraspEnv(EnvConfig(objects=str(small), camera=CameraConfig(image_size=16)))
