@@ -7,7 +7,8 @@ the variants (VARIANTS; the first is the reference). The grasps are bench agree'
 grasps per class of assets/novel.json's objects, then every predefined grasp at 2
 placements). Per class: each variant's success, its agreement with the reference and the
 grasps only one of them lifted, and the wall-clock of each (compiles included in the first
-class). Prints a row per class and writes experiments/results/contact-limit-cpu/ab_<impl>_<n>.json.
+class). Prints a row per class and writes
+experiments/results/contact-limit-<backend>/ab_<impl>_<n>.json (backend: jax.default_backend()).
 Issue 36 used it to choose the cpu preset's max_contact_points (docs/results.md).
 """
 import json
@@ -15,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +65,7 @@ def main() -> int:
         row["wall"] = wall
         print(row, flush=True)
         rows.append(row)
-    out = ROOT / "experiments" / "results" / "contact-limit-cpu"
+    out = ROOT / "experiments" / "results" / f"contact-limit-{jax.default_backend()}"
     out.mkdir(parents=True, exist_ok=True)
     (out / f"ab_{impl}_{n}.json").write_text(json.dumps(rows, indent=1))
     return 0
