@@ -8,7 +8,8 @@ grasps per class of assets/novel.json's objects, then every predefined grasp at 
 placements). Per class: each variant's success, its agreement with the reference and the
 grasps only one of them lifted, and the wall-clock of each (compiles included in the first
 class). Prints a row per class and writes
-experiments/results/contact-limit-<backend>/ab_<impl>_<n>.json (backend: jax.default_backend()).
+experiments/results/contact-limit-<backend>/ab_<impl>_<n>_<variants after the first>.json
+(backend: jax.default_backend()).
 Issue 36 used it to choose the cpu preset's max_contact_points (docs/results.md).
 """
 import json
@@ -67,7 +68,7 @@ def main() -> int:
         rows.append(row)
     out = ROOT / "experiments" / "results" / f"contact-limit-{jax.default_backend()}"
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"ab_{impl}_{n}.json").write_text(json.dumps(rows, indent=1))
+    (out / f"ab_{impl}_{n}_{'-'.join(names[1:])}.json").write_text(json.dumps(rows, indent=1))
     return 0
 
 
