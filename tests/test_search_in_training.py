@@ -37,8 +37,10 @@ def test_each_mode_trains_end_to_end(mode):
 
 
 def test_off_is_the_paper_trainer(monkeypatch):
-    """'off' never traces the search, and equals 'distill' at weight 0 bit for bit; 'explore'
-    changes the collected actions."""
+    """'off' never traces the search and is the default trainer bit for bit (the same
+    program); 'distill' at weight 0 trains the same networks (another program, so equal up to
+    float32 rounding: XLA may order its sums differently); 'explore' changes the collected
+    actions."""
     def boom(*a, **k):
         raise AssertionError("search traced with search_in_training=off")
 
@@ -50,7 +52,7 @@ def test_off_is_the_paper_trainer(monkeypatch):
     for a, b, c in zip(jax.tree_util.tree_leaves(ref.agent), jax.tree_util.tree_leaves(off.agent),
                        jax.tree_util.tree_leaves(zero.agent), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(c))
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-6, atol=1e-9)
     explore, _ = _run(_trainer(search_in_training="explore"))
     assert not np.array_equal(np.asarray(explore.replay.data.action),
                               np.asarray(ref.replay.data.action))
