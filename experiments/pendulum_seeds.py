@@ -16,29 +16,15 @@ import jax
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 jax.config.update("jax_disable_most_optimizations", True)
 
-from tests.pendulum import PendulumTask  # noqa: E402
-from wce_mjx import ddpg  # noqa: E402
-from wce_mjx.config import DDPGConfig, NetworkConfig  # noqa: E402
-from wce_mjx.networks import make_networks  # noqa: E402
+from tests.pendulum import train_and_evaluate  # noqa: E402
 
 
 def main() -> int:
     iterations, first, end = (int(a) for a in sys.argv[1:4])
-    task = PendulumTask()
-    cfg = DDPGConfig(iterations=iterations, batch_size=128, buffer_size=50_000, prefill=1000,
-                     num_envs=8, per_beta_iters=5000, eps_start=1.0, eps_end=1.0,
-                     eps_iters=5000, sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0,
-                     actor_shift_m=0.0)
-    nets = make_networks(NetworkConfig(hidden=(256, 256), critic="paper"), task.obs_shape, 1,
-                         "value")
-    tr = ddpg.make_trainer(cfg, nets, task)
-    run = jax.jit(lambda s: tr.chunk(s, cfg.iterations // cfg.num_envs))
     for seed in range(first, end):
-        state, _ = run(jax.jit(tr.init)(jax.random.PRNGKey(seed)))
-        ret = task.evaluate(lambda o, st=state: nets.actor(st.agent.actor, o),
-                            jax.random.PRNGKey(1), 32)
+        ret = train_and_evaluate(seed, iterations)
         print(f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r} iterations {iterations} "
-              f"seed {seed}: mean return {float(ret):.1f}", flush=True)
+              f"seed {seed}: mean return {ret:.1f}", flush=True)
     return 0
 
 

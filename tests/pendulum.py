@@ -71,3 +71,24 @@ class PendulumTask:
         (_, _, ret), _ = jax.lax.scan(body, (obs, st, jnp.zeros(episodes)),
                                       jax.random.split(key, params.max_steps_in_episode))
         return jnp.mean(ret)
+
+
+def train_and_evaluate(seed: int, iterations: int) -> float:
+    """DDPG on Pendulum-v1 (the slow test's settings: an MLP actor and critic of 256 x 256)
+    for `iterations` from PRNGKey(seed): the greedy policy's mean return over 32 episodes."""
+    from wce_mjx import ddpg
+    from wce_mjx.config import DDPGConfig, NetworkConfig
+    from wce_mjx.networks import make_networks
+
+    task = PendulumTask()
+    cfg = DDPGConfig(iterations=iterations, batch_size=128, buffer_size=50_000, prefill=1000,
+                     num_envs=8, per_beta_iters=5000, eps_start=1.0, eps_end=1.0,
+                     eps_iters=5000, sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0,
+                     actor_shift_m=0.0)
+    nets = make_networks(NetworkConfig(hidden=(256, 256), critic="paper"), task.obs_shape, 1,
+                         "value")
+    tr = ddpg.make_trainer(cfg, nets, task)
+    state = jax.jit(tr.init)(jax.random.PRNGKey(seed))
+    state, _ = jax.jit(lambda s: tr.chunk(s, cfg.iterations // cfg.num_envs))(state)
+    ret = task.evaluate(lambda o: nets.actor(state.agent.actor, o), jax.random.PRNGKey(1), 32)
+    return float(ret)

@@ -270,17 +270,7 @@ def test_pendulum_v1_gymnax(seed):
     """The DDPG core on a peer environment: gymnax Pendulum-v1, mean return > -250 over 32
     episodes, at two seeds. 12,000 iterations: at 6,000 most seeds had not yet learned (the
     learned policy returns about -130, an unlearned one -300 to -760)."""
-    from tests.pendulum import PendulumTask
+    from tests.pendulum import train_and_evaluate
 
-    task = PendulumTask()
-    cfg = DDPGConfig(iterations=12_000, batch_size=128, buffer_size=50_000, prefill=1000,
-                     num_envs=8, per_beta_iters=5000, eps_start=1.0, eps_end=1.0, eps_iters=5000,
-                     sigma_start=0.5, sigma_end=0.1, sigma_iters=5000, l2=0.0,
-                     actor_shift_m=0.0)
-    nets = make_networks(NetworkConfig(hidden=(256, 256), critic="paper"), task.obs_shape, 1,
-                         "value")
-    tr = ddpg.make_trainer(cfg, nets, task)
-    state = jax.jit(tr.init)(jax.random.PRNGKey(seed))
-    state, _ = jax.jit(lambda s: tr.chunk(s, cfg.iterations // cfg.num_envs))(state)
-    ret = task.evaluate(lambda o: nets.actor(state.agent.actor, o), jax.random.PRNGKey(1), 32)
-    assert float(ret) > -250.0, float(ret)
+    ret = train_and_evaluate(seed, iterations=12_000)
+    assert ret > -250.0, ret
