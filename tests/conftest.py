@@ -18,10 +18,12 @@ else:
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
-# XLA's CPU fusion emitters (the default) compile the suite's programs 30-50% slower on a
-# 2-core CPU than the emitters before them (BENCHMARKS.md, "The test suite"). Those compute
-# the same programs, rounded differently in places: a program stays bit-identical to itself,
-# while two programs equal in exact arithmetic may differ in the last bit.
+# XLA's CPU fusion emitters (the default) compile the suite's unoptimised programs up to
+# about twice as slowly as the emitters before them; fully optimised ones (`optimized`
+# tests, shared fixtures) compile slower with the older emitters, a smaller cost
+# (BENCHMARKS.md, "The test suite"). The older emitters compute the same programs, rounded
+# differently in places: a program stays bit-identical to itself, while two programs equal
+# in exact arithmetic may differ in the last bit.
 if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                + " --xla_cpu_use_fusion_emitters=false").strip()
